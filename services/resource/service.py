@@ -1,0 +1,392 @@
+"""The resource service: registration, heartbeats, and leases (thesis 3.2.1).
+
+Robot nodes register their resources grouped by robot and send heartbeats; a
+resource is ONLINE while they arrive and goes OFFLINE once ``heartbeat_timeout``
+has passed since the last one (checked every ``check_interval``).
+
+Leases are taken for a *set* of resources at once, all or nothing: every call
+checks the whole set before it changes anything, and no call waits while it
+holds anything, so there is no partial lease and no deadlock. An exclusive
+resource has at most one holder, a shared one any number. Each exclusive
+lease carries the resource's new epoch (fencing token); robot nodes refuse
+commands with an older one, so a displaced holder's late command is refused.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from txrobot.services._ids import check_id
+from txrobot.services.exceptions import (
+    DuplicateId,
+    InvalidArgument,
+    LeaseNotHeld,
+    PriorityTooLow,
+    ResourceUnavailable,
+    StaleLease,
+    UnknownResource,
+    UnknownResourceKind,
+    UnknownRobot,
+)
+from txrobot.shared.bus import Bus
+from txrobot.shared.catalogue import Catalogue, default_catalogue
+from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.models import Lease, Resource, ResourceState, Sharing
+
+__all__ = ["ResourceConfig", "ResourceService"]
+
+
+@dataclass
+class ResourceConfig:
+    """Settings of the resource service."""
+
+    heartbeat_timeout: float = 3.0
+    """Seconds without a heartbeat after which a robot's resources go offline."""
+    check_interval: float = 0.25
+    """Seconds between two heartbeat checks (the detection delay is at most this)."""
+
+
+@dataclass
+class _Entry:
+    resource: Resource
+    leases: dict[str, Lease] = field(default_factory=dict)
+
+
+class ResourceService:
+    """Owns every resource's state and lease; publishes ``resource.*`` events."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        *,
+        catalogue: Catalogue | None = None,
+        clock: Clock | None = None,
+        config: ResourceConfig | None = None,
+    ) -> None:
+        self._bus = bus
+        self._catalogue = catalogue or default_catalogue()
+        self._clock = clock or MonotonicClock()
+        self.config = config or ResourceConfig()
+        self._validate_config(self.config.heartbeat_timeout, self.config.check_interval)
+        self._entries: dict[str, _Entry] = {}
+        self._robots: dict[str, list[str]] = {}
+        self._last_heartbeat: dict[str, float] = {}
+        self._checker: asyncio.Task[None] | None = None
+
+    # -- lifecycle -------------------------------------------------------
+
+    async def start(self) -> None:
+        """Start the heartbeat checker (idempotent)."""
+        if self._checker is None or self._checker.done():
+            self._checker = asyncio.create_task(self._check_loop(), name="resource-heartbeats")
+
+    async def stop(self) -> None:
+        """Stop the heartbeat checker (idempotent)."""
+        if self._checker is not None:
+            self._checker.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._checker
+            self._checker = None
+
+    async def set_heartbeat_timeout(self, seconds: float) -> None:
+        """Change the heartbeat timeout (e.g. from the parameter server)."""
+        self._validate_config(seconds, self.config.check_interval)
+        self.config.heartbeat_timeout = float(seconds)
+
+    # -- registration and heartbeats -------------------------------------
+
+    async def register_robot(self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]) -> list[Resource]:
+        """Register (or re-register) ``robot`` with ``resources``; all go online.
+
+        Re-registering keeps the epochs and leases of resources that stay and
+        drops (and frees) the ones no longer listed.
+        """
+        check_id(robot, "robot", topic_safe=True)
+        specs = self._validate_resources(robot, resources)
+        now = self._clock.now()
+        previous = set(self._robots.get(robot, ()))
+        dropped = previous - {spec.id for spec in specs}
+        registered = []
+        for spec in specs:
+            entry = self._entries.get(spec.id)
+            if entry is None:
+                entry = self._entries[spec.id] = _Entry(spec.model_copy(update={"holders": [], "epoch": 0}))
+            entry.resource.state = ResourceState.ONLINE
+            entry.resource.last_heartbeat = now
+            registered.append(entry.resource.model_copy(deep=True))
+        removed = [self._entries.pop(rid).resource for rid in sorted(dropped)]
+        self._robots[robot] = [spec.id for spec in specs]
+        self._last_heartbeat[robot] = now
+        await self._publish("robot.registered", robot=robot, resources=[r.id for r in registered])
+        for resource in removed:
+            await self._publish("resource.removed", resource=_dump(resource))
+        for resource in registered:
+            await self._publish("resource.registered", resource=_dump(resource))
+            await self._publish("resource.online", resource=_dump(resource))
+        return registered
+
+    async def unregister_robot(self, robot: str) -> None:
+        """Remove ``robot`` and its resources; their leases end."""
+        ids = self._robot_ids(robot)
+        del self._robots[robot]
+        self._last_heartbeat.pop(robot, None)
+        removed = [self._entries.pop(rid).resource for rid in ids]
+        for resource in removed:
+            await self._publish("resource.removed", resource=_dump(resource))
+        await self._publish("robot.unregistered", robot=robot)
+
+    async def heartbeat(self, robot: str) -> None:
+        """Record a heartbeat of ``robot``; offline resources come back online."""
+        ids = self._robot_ids(robot)
+        now = self._clock.now()
+        self._last_heartbeat[robot] = now
+        revived = []
+        for rid in ids:
+            resource = self._entries[rid].resource
+            resource.last_heartbeat = now
+            if resource.state is ResourceState.OFFLINE:
+                resource.state = ResourceState.ONLINE
+                revived.append(_dump(resource))
+        for payload in revived:
+            await self._publish("resource.online", resource=payload)
+
+    async def check_heartbeats(self) -> list[str]:
+        """Take resources offline whose robot's heartbeat is older than the timeout.
+
+        Returns the ids that went offline. The checker task calls this every
+        ``check_interval``; tests with a manual clock may call it directly.
+        """
+        now = self._clock.now()
+        timeout = self.config.heartbeat_timeout
+        gone: list[Resource] = []
+        for robot, last in self._last_heartbeat.items():
+            if now - last <= timeout:
+                continue
+            for rid in self._robots[robot]:
+                resource = self._entries[rid].resource
+                if resource.state is ResourceState.ONLINE:
+                    resource.state = ResourceState.OFFLINE
+                    gone.append(resource)
+        for resource in gone:
+            await self._publish("resource.offline", resource=_dump(resource))
+        return [r.id for r in gone]
+
+    # -- queries ---------------------------------------------------------
+
+    async def list_resources(self, robot: str | None = None) -> list[Resource]:
+        """Every resource (of ``robot`` if given), as copies."""
+        ids = self._robot_ids(robot) if robot is not None else list(self._entries)
+        return [self._entries[rid].resource.model_copy(deep=True) for rid in ids]
+
+    async def get(self, resource_id: str) -> Resource:
+        """One resource, as a copy."""
+        return self._entry(resource_id).resource.model_copy(deep=True)
+
+    async def robots(self) -> dict[str, list[str]]:
+        """Robot id -> its resource ids."""
+        return {robot: list(ids) for robot, ids in self._robots.items()}
+
+    async def leases(self, holder: str | None = None) -> list[Lease]:
+        """Current leases (of ``holder`` if given)."""
+        return [
+            lease.model_copy()
+            for entry in self._entries.values()
+            for lease in entry.leases.values()
+            if holder is None or lease.holder == holder
+        ]
+
+    # -- leases ----------------------------------------------------------
+
+    async def acquire(self, holder: str, resource_ids: Iterable[str], priority: int) -> list[Lease]:
+        """Lease every resource in ``resource_ids`` if all are online and free."""
+        entries = self._lease_request(holder, resource_ids)
+        for entry in entries:
+            if _blocking_holders(entry, holder):
+                raise ResourceUnavailable(
+                    f"resource {entry.resource.id!r} is leased by {entry.resource.holders}",
+                    resource_id=entry.resource.id,
+                    holders=list(entry.resource.holders),
+                )
+        return await self._grant(holder, entries, priority)
+
+    async def take(self, holder: str, resource_ids: Iterable[str], priority: int) -> tuple[list[Lease], list[Lease]]:
+        """Lease every resource, displacing lower-priority holders.
+
+        Returns ``(granted, displaced)``. Each displaced holder is told with a
+        ``lease.displaced`` event. Nothing changes if any holder's priority is
+        equal or higher than ``priority``.
+        """
+        entries = self._lease_request(holder, resource_ids)
+        victims: list[Lease] = []
+        for entry in entries:
+            for other in _blocking_holders(entry, holder):
+                lease = entry.leases[other]
+                if lease.priority >= priority:
+                    raise PriorityTooLow(
+                        f"resource {entry.resource.id!r} is held by {other!r} at priority "
+                        f"{lease.priority}, not below {priority}",
+                        resource_id=entry.resource.id,
+                        holder=other,
+                        priority=lease.priority,
+                    )
+                victims.append(lease)
+        for lease in victims:
+            self._release(self._entries[lease.resource_id], lease.holder)
+        granted = await self._grant(holder, entries, priority)
+        for lease in victims:
+            await self._publish("lease.displaced", lease=lease.model_dump(mode="json"), by=holder)
+            await self._publish("resource.freed", resource_id=lease.resource_id, holder=lease.holder)
+        return granted, victims
+
+    async def free(self, holder: str, resource_ids: Iterable[str]) -> None:
+        """End ``holder``'s leases of ``resource_ids``; all must be held."""
+        check_id(holder, "holder")
+        ids = _unique(resource_ids)
+        for rid in ids:
+            entry = self._entries.get(rid)
+            if entry is None or holder not in entry.leases:
+                raise LeaseNotHeld(f"{holder!r} holds no lease of {rid!r}", holder=holder, resource_id=rid)
+        for rid in ids:
+            self._release(self._entries[rid], holder)
+        for rid in ids:
+            await self._publish("resource.freed", resource_id=rid, holder=holder)
+
+    async def free_all(self, holder: str) -> list[str]:
+        """End every lease of ``holder`` (idempotent); returns the freed ids."""
+        ids = [rid for rid, entry in self._entries.items() if holder in entry.leases]
+        if ids:
+            await self.free(holder, ids)
+        return ids
+
+    async def reclaim(self, alive: Collection[str]) -> list[Lease]:
+        """Free leases whose holder is not in ``alive`` (e.g. a lost free)."""
+        orphans = [
+            lease
+            for entry in self._entries.values()
+            for lease in entry.leases.values()
+            if lease.holder not in alive
+        ]
+        for lease in orphans:
+            self._release(self._entries[lease.resource_id], lease.holder)
+        for lease in orphans:
+            await self._publish("resource.freed", resource_id=lease.resource_id, holder=lease.holder, reclaimed=True)
+        return orphans
+
+    async def check_lease(self, lease: Lease) -> None:
+        """Raise :class:`StaleLease` unless ``lease`` is current."""
+        entry = self._entries.get(lease.resource_id)
+        current = entry.leases.get(lease.holder) if entry else None
+        if current is None or current.epoch != lease.epoch:
+            raise StaleLease(
+                f"lease of {lease.resource_id!r} by {lease.holder!r} at epoch {lease.epoch} is not current",
+                resource_id=lease.resource_id,
+                holder=lease.holder,
+                epoch=lease.epoch,
+            )
+
+    # -- internals -------------------------------------------------------
+
+    def _lease_request(self, holder: str, resource_ids: Iterable[str]) -> list[_Entry]:
+        check_id(holder, "holder")
+        ids = _unique(resource_ids)
+        if not ids:
+            raise InvalidArgument("a lease needs at least one resource id", holder=holder)
+        entries = [self._entry(rid) for rid in ids]
+        for entry in entries:
+            if entry.resource.state is not ResourceState.ONLINE:
+                raise ResourceUnavailable(f"resource {entry.resource.id!r} is offline", resource_id=entry.resource.id)
+        return entries
+
+    async def _grant(self, holder: str, entries: list[_Entry], priority: int) -> list[Lease]:
+        granted = []
+        for entry in entries:
+            resource = entry.resource
+            if holder in entry.leases:
+                entry.leases[holder].priority = priority
+                granted.append(entry.leases[holder].model_copy())
+                continue
+            if resource.sharing is Sharing.EXCLUSIVE:
+                resource.epoch += 1
+            lease = Lease(resource_id=resource.id, holder=holder, epoch=resource.epoch, priority=priority)
+            entry.leases[holder] = lease
+            resource.holders = [*resource.holders, holder]
+            granted.append(lease.model_copy())
+        for lease in granted:
+            await self._publish("resource.leased", lease=lease.model_dump(mode="json"))
+        return granted
+
+    def _release(self, entry: _Entry, holder: str) -> None:
+        del entry.leases[holder]
+        entry.resource.holders = [h for h in entry.resource.holders if h != holder]
+
+    def _entry(self, resource_id: str) -> _Entry:
+        entry = self._entries.get(resource_id)
+        if entry is None:
+            raise UnknownResource(f"no resource {resource_id!r}", resource_id=resource_id)
+        return entry
+
+    def _robot_ids(self, robot: str) -> list[str]:
+        ids = self._robots.get(robot)
+        if ids is None:
+            raise UnknownRobot(f"no robot {robot!r}", robot=robot)
+        return ids
+
+    def _validate_resources(self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]) -> list[Resource]:
+        if not resources:
+            raise InvalidArgument(f"robot {robot!r} registers no resources", robot=robot)
+        specs = [r if isinstance(r, Resource) else Resource.model_validate({"robot": robot, **r}) for r in resources]
+        seen: set[str] = set()
+        for spec in specs:
+            check_id(spec.id, "resource id")
+            if spec.robot != robot:
+                raise InvalidArgument(f"resource {spec.id!r} belongs to {spec.robot!r}, not {robot!r}", robot=robot)
+            if spec.id in seen:
+                raise DuplicateId(f"resource id {spec.id!r} listed twice", resource_id=spec.id)
+            seen.add(spec.id)
+            owner = self._entries.get(spec.id)
+            if owner is not None and owner.resource.robot != robot:
+                raise DuplicateId(f"resource id {spec.id!r} belongs to {owner.resource.robot!r}", resource_id=spec.id)
+            expected = self._catalogue.resource_kinds.get(spec.kind)
+            if expected is None:
+                raise UnknownResourceKind(f"unknown resource kind {spec.kind!r}", kind=spec.kind)
+            if spec.sharing is not expected:
+                raise InvalidArgument(
+                    f"resource kind {spec.kind!r} is {expected.value}, not {spec.sharing.value}", kind=spec.kind
+                )
+        return specs
+
+    @staticmethod
+    def _validate_config(timeout: float, interval: float) -> None:
+        if not timeout > 0 or not interval > 0:
+            raise InvalidArgument(
+                f"heartbeat timeout and check interval must be positive (got {timeout}, {interval})",
+                heartbeat_timeout=timeout,
+            )
+
+    async def _check_loop(self) -> None:
+        while True:
+            await self._clock.sleep(self.config.check_interval)
+            await self.check_heartbeats()
+
+    async def _publish(self, topic: str, **payload: Any) -> None:
+        await self._bus.publish(topic, payload, source="resource")
+
+
+def _blocking_holders(entry: _Entry, holder: str) -> list[str]:
+    if entry.resource.sharing is Sharing.SHARED:
+        return []
+    return [h for h in entry.resource.holders if h != holder]
+
+
+def _unique(resource_ids: Iterable[str]) -> list[str]:
+    if isinstance(resource_ids, str):
+        raise InvalidArgument("resource ids must be a list, not a string", resource_ids=resource_ids)
+    return list(dict.fromkeys(resource_ids))
+
+
+def _dump(resource: Resource) -> dict[str, Any]:
+    return resource.model_dump(mode="json")

@@ -1,0 +1,122 @@
+"""The in-process bus backend: asyncio, no copies, no I/O."""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+from collections.abc import Mapping
+from typing import Any
+
+from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.models import Event
+
+from ._topics import is_wildcard, matches, validate_pattern, validate_topic
+from .base import _OWNER_DEFAULT, DEFAULT_QUEUE_SIZE, Bus
+from .exceptions import BusClosed
+from .subscription import Overflow, Subscription
+
+__all__ = ["InProcessBus"]
+
+
+class InProcessBus(Bus):
+    """Delivers events to subscriptions in the same event loop.
+
+    ``publish`` never waits for a subscriber: each subscription has its own
+    bounded queue (see :class:`Subscription` for the overflow policies).
+    Subscribers receive events in publication order.
+    """
+
+    def __init__(self, clock: Clock | None = None) -> None:
+        self._clock = clock or MonotonicClock()
+        self._exact: dict[str, set[Subscription]] = {}
+        self._wildcard: set[Subscription] = set()
+        self._routes: dict[str, tuple[Subscription, ...]] = {}
+        self._seq = itertools.count(1)
+        self._closed = False
+
+    @property
+    def subscription_count(self) -> int:
+        """Open subscriptions."""
+        return len(self._wildcard) + sum(len(s) for s in self._exact.values())
+
+    async def publish(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | None = None,
+        *,
+        source: str = "",
+        reply_to: str = "",
+    ) -> Event:
+        if self._closed:
+            raise BusClosed("the bus is closed", topic=topic)
+        if payload is not None and not isinstance(payload, Mapping):
+            raise TypeError(f"payload must be a mapping, got {type(payload).__name__}")
+        route = self._routes.get(topic)
+        if route is None:
+            route = self._route(validate_topic(topic))
+        event = Event.model_construct(
+            type=topic,
+            payload=dict(payload) if payload else {},
+            source=source,
+            seq=next(self._seq),
+            timestamp=self._clock.now(),
+            reply_to=reply_to,
+        )
+        for subscription in route:
+            subscription.deliver(event)
+        return event
+
+    def subscribe(
+        self,
+        pattern: str,
+        *,
+        maxsize: int = DEFAULT_QUEUE_SIZE,
+        overflow: Overflow = Overflow.DROP_OLDEST,
+        owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
+    ) -> Subscription:
+        if self._closed:
+            raise BusClosed("the bus is closed", topic=pattern)
+        validate_pattern(pattern)
+        subscription = Subscription(pattern, maxsize=maxsize, overflow=overflow, on_close=self._remove)
+        if is_wildcard(pattern):
+            self._wildcard.add(subscription)
+        else:
+            self._exact.setdefault(pattern, set()).add(subscription)
+        self._routes.clear()
+        if owner is _OWNER_DEFAULT:
+            owner = _current_task()
+        if owner is not None:
+            owner.add_done_callback(lambda _task: subscription.close())
+        return subscription
+
+    async def close(self) -> None:
+        self._closed = True
+        for subscription in [*self._wildcard, *itertools.chain.from_iterable(self._exact.values())]:
+            subscription.close()
+
+    def _route(self, topic: str) -> tuple[Subscription, ...]:
+        route = tuple(
+            [*self._exact.get(topic, ()), *(s for s in self._wildcard if matches(s.pattern, topic))]
+        )
+        if len(self._routes) > 10_000:  # bound the cache against unbounded topic spaces
+            self._routes.clear()
+        self._routes[topic] = route
+        return route
+
+    def _remove(self, subscription: Subscription) -> None:
+        if subscription in self._wildcard:
+            self._wildcard.discard(subscription)
+        else:
+            subscribers = self._exact.get(subscription.pattern)
+            if subscribers is not None:
+                subscribers.discard(subscription)
+                if not subscribers:
+                    del self._exact[subscription.pattern]
+        self._routes.clear()
+
+
+def _current_task() -> asyncio.Task[Any] | None:
+    try:
+        return asyncio.current_task()
+    except RuntimeError:
+        return None

@@ -1,0 +1,143 @@
+"""What the system knows how to lease, run and react to.
+
+The catalogue holds the resource kinds (with their sharing), the task kinds
+(with the resource kinds each needs) and the event types. Services validate
+requests against it; robot nodes and later issues extend it with
+:meth:`Catalogue.add_resource_kind`, :meth:`Catalogue.add_task_kind` and
+:meth:`Catalogue.add_event_type`.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from txrobot.shared.bus import matches, validate_pattern
+from txrobot.shared.models import Sharing
+
+__all__ = [
+    "EMERGENCY_STOP",
+    "INTERNAL_TASKS",
+    "SYSTEM_EVENT_TYPES",
+    "Catalogue",
+    "TaskKind",
+    "default_catalogue",
+]
+
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
+
+#: The task that stops all motion; it outranks every priority.
+EMERGENCY_STOP = "EmergencyStop"
+
+#: Task kinds the transaction service runs itself, without a robot.
+INTERNAL_TASKS = frozenset({"Wait"})
+
+#: Topics the services publish; triggers may react to them.
+SYSTEM_EVENT_TYPES = (
+    "resource.registered",
+    "resource.online",
+    "resource.offline",
+    "resource.removed",
+    "resource.leased",
+    "resource.freed",
+    "lease.displaced",
+    "robot.registered",
+    "robot.unregistered",
+    "robot.pose",
+    "transaction.queued",
+    "transaction.running",
+    "transaction.finished",
+    "transaction.aborted",
+    "transaction.removed",
+    "task.started",
+    "task.progress",
+    "task.finished",
+    "task.failed",
+    "trigger.registered",
+    "trigger.fired",
+    "trigger.failed",
+    "trigger.removed",
+    "parameter.changed",
+)
+
+
+@dataclass(frozen=True)
+class TaskKind:
+    """A task the system can run."""
+
+    name: str
+    """Task kind, e.g. ``LoomoDrive``."""
+    resources: tuple[str, ...]
+    """Resource kinds the task needs, e.g. ``("LoomoBase",)``."""
+    description: str = ""
+    """One line for documentation and the API."""
+
+
+@dataclass
+class Catalogue:
+    """Resource kinds, task kinds and event types known to the system."""
+
+    resource_kinds: dict[str, Sharing] = field(default_factory=dict)
+    """Resource kind -> whether it is exclusive or shared."""
+    task_kinds: dict[str, TaskKind] = field(default_factory=dict)
+    """Task kind name -> its definition."""
+    event_types: set[str] = field(default_factory=lambda: set(SYSTEM_EVENT_TYPES))
+    """Event types (topics) that triggers may react to."""
+
+    def add_resource_kind(self, kind: str, sharing: Sharing) -> None:
+        """Declare a resource kind."""
+        _check_name(kind, "resource kind")
+        self.resource_kinds[kind] = Sharing(sharing)
+
+    def add_task_kind(self, name: str, resources: Iterable[str], description: str = "") -> None:
+        """Declare a task kind and the resource kinds it needs."""
+        _check_name(name, "task kind")
+        needed = tuple(resources)
+        unknown = [kind for kind in needed if kind not in self.resource_kinds]
+        if unknown:
+            raise ValueError(f"task kind {name!r} needs unknown resource kinds {unknown}")
+        self.task_kinds[name] = TaskKind(name, needed, description)
+
+    def add_event_type(self, event_type: str) -> None:
+        """Declare an event type (a concrete topic)."""
+        validate_pattern(event_type)
+        self.event_types.add(event_type)
+
+    def knows_event_pattern(self, pattern: str) -> bool:
+        """Whether ``pattern`` matches at least one known event type."""
+        return any(matches(pattern, event_type) for event_type in self.event_types)
+
+
+def _check_name(name: str, what: str) -> None:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ValueError(f"invalid {what} name {name!r}: letters, digits and '_', starting with a letter")
+
+
+def default_catalogue() -> Catalogue:
+    """The Loomo Segway's resources, tasks and events (thesis 3.2.2)."""
+    catalogue = Catalogue()
+    for kind in ("LoomoBase", "LoomoVoice", "LoomoHead", "LoomoDisplay"):
+        catalogue.add_resource_kind(kind, Sharing.EXCLUSIVE)
+    catalogue.add_resource_kind("LoomoSensors", Sharing.SHARED)
+    tasks = {
+        "LoomoDrive": (("LoomoBase",), "Drive to a named, local or global coordinate."),
+        "LoomoRotate": (("LoomoBase",), "Rotate the base by a number of degrees."),
+        "LoomoTalk": (("LoomoVoice",), "Speak a text."),
+        "LoomoRotateHead": (("LoomoHead",), "Turn the head to a pitch and yaw."),
+        "LoomoWaitForUserResponse": (("LoomoDisplay",), "Wait on the touchscreen for an answer."),
+        "LoomoCallForHelp": (("LoomoVoice",), "Call for help."),
+        EMERGENCY_STOP: (("LoomoBase",), "Stop all motion of every robot."),
+        "Wait": ((), "Wait a number of seconds (run by the transaction service)."),
+    }
+    for name, (resources, description) in tasks.items():
+        catalogue.add_task_kind(name, resources, description)
+    for event_type in (
+        "PersonDetected",
+        "PersonFall",
+        "DangerousStateDetected",
+        "LoomoBadUserResponseReceived",
+        "Topic",
+    ):
+        catalogue.add_event_type(event_type)
+    return catalogue
