@@ -1,0 +1,461 @@
+"""The transaction service (thesis 3.2.1, figures 3.1 and 3.2).
+
+A transaction is a priority and a list of task lists: the lists run
+concurrently, the tasks of one list in sequence. The service queues
+transactions by priority, leases their resources from the resource service
+when it starts them, holds the leases until they end, and aborts them when a
+task fails, when a higher priority takes their resources over, when a leased
+resource goes offline, or on request. Queue ticks run only while no
+transaction is being cleaned up. Every state change is a
+``transaction.<state>`` event; every task start and end a ``task.*`` event.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+import contextlib
+import itertools
+import logging
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from txrobot.services.exceptions import (
+    DuplicateId,
+    PriorityTooLow,
+    ResourceUnavailable,
+    UnknownResource,
+    UnknownTransaction,
+)
+from txrobot.services.resource import ResourceService
+from txrobot.shared.bus import Bus, SubscriptionClosed
+from txrobot.shared.catalogue import EMERGENCY_STOP, INTERNAL_TASKS, Catalogue, default_catalogue
+from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.models import ResourceState, Task, TaskResult, TaskStatus, Transaction, TransactionState
+
+from ._planner import Plan, Planner, ResourceView
+from ._record import Record
+from ._validation import parse_transaction
+from .bus_dispatcher import BusTaskDispatcher
+from .dispatcher import TaskDispatcher
+from .weights import AttributeWeight, default_weights
+
+__all__ = ["TransactionConfig", "TransactionService"]
+
+log = logging.getLogger(__name__)
+
+_WATCHED = "resource.*"
+
+
+@dataclass
+class TransactionConfig:
+    """Settings of the transaction service."""
+
+    max_priority: int = 100
+    """Highest priority a client may give; emergency stops rank one above."""
+    tick_interval: float = 0.5
+    """Seconds between periodic queue ticks (besides the ticks events cause)."""
+    history: int = 10_000
+    """Ended transactions kept for queries; the oldest are forgotten first."""
+    per_list_candidates: int = 8
+    """Resource choices kept per task list in the take-over search."""
+    beam: int = 64
+    """Partial combinations kept in the take-over search."""
+
+    @property
+    def emergency_priority(self) -> int:
+        """The priority of emergency stops."""
+        return self.max_priority + 1
+
+
+class _TaskFailed(Exception):
+    pass
+
+
+class TransactionService:
+    """Queues, schedules, runs and ends transactions."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        resources: ResourceService,
+        *,
+        catalogue: Catalogue | None = None,
+        clock: Clock | None = None,
+        config: TransactionConfig | None = None,
+        dispatcher: TaskDispatcher | None = None,
+        weights: Mapping[str, AttributeWeight] | None = None,
+    ) -> None:
+        self._bus = bus
+        self._resources = resources
+        self._catalogue = catalogue or default_catalogue()
+        self._clock = clock or MonotonicClock()
+        self.config = config or TransactionConfig()
+        self._dispatcher = dispatcher or BusTaskDispatcher(bus)
+        self.weights: dict[str, AttributeWeight] = {**default_weights(), **(weights or {})}
+        self._planner = Planner(self.config.per_list_candidates, self.config.beam)
+        self._records: dict[str, Record] = {}
+        self._queue: list[Record] = []
+        self._cleaning: set[Record] = set()
+        self._settling: set[Record] = set()
+        self._history: deque[str] = deque()
+        self._order = itertools.count(1)
+        self._wake = asyncio.Event()
+        self._tick_lock = asyncio.Lock()
+        self._tasks: list[asyncio.Task[None]] = []
+
+    # -- lifecycle -------------------------------------------------------
+
+    async def start(self) -> None:
+        """Start the queue loop and the resource watcher (idempotent)."""
+        if self._tasks:
+            return
+        await self._dispatcher.start()
+        watched = self._bus.subscribe(_WATCHED, maxsize=65536, owner=None)
+        displaced = self._bus.subscribe("lease.displaced", maxsize=65536, owner=None)
+        self._tasks = [
+            asyncio.create_task(self._loop(), name="transaction-queue"),
+            asyncio.create_task(self._periodic(), name="transaction-periodic"),
+            asyncio.create_task(self._watch(watched), name="transaction-watch"),
+            asyncio.create_task(self._watch(displaced), name="transaction-displaced"),
+        ]
+        self.request_tick()
+
+    async def stop(self) -> None:
+        """Abort running transactions, wait for their cleanup, stop (idempotent)."""
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._tasks = []
+        for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
+            await self._abort(record, "the transaction service stopped", call="stop")
+        for record in list(self._cleaning):
+            await record.settled.wait()
+        await self._dispatcher.stop()
+
+    def request_tick(self) -> None:
+        """Ask the queue loop for a tick soon."""
+        self._wake.set()
+
+    # -- public API ------------------------------------------------------
+
+    async def register(self, data: Transaction | Mapping[str, Any]) -> Transaction:
+        """Validate and queue a transaction; returns it with its id and state."""
+        tx = parse_transaction(
+            data, catalogue=self._catalogue, weights=self.weights, max_priority=self.config.max_priority
+        )
+        tx.id = tx.id or f"tx-{next(self._order)}"
+        if tx.id in self._records:
+            raise DuplicateId(f"transaction id {tx.id!r} is taken", transaction=tx.id)
+        tx.created_at = self._clock.now()
+        record = self._new_record(tx)
+        self._records[tx.id] = record
+        if record.emergency:
+            await self._publish(record)
+            await self._emergency(record)
+        else:
+            bisect.insort(self._queue, record, key=lambda r: r.sort_key)
+            await self._publish(record)
+            self.request_tick()
+        return tx.model_copy(deep=True)
+
+    async def emergency_stop(self, *, label: str = "emergency stop") -> Transaction:
+        """Register an emergency stop: above every priority, stops every base."""
+        task = Task(kind=EMERGENCY_STOP)
+        return await self.register({"task_lists": [{"tasks": [task.model_dump()]}], "label": label})
+
+    async def remove(self, transaction_id: str) -> Transaction:
+        """Remove a queued transaction."""
+        record = self._record(transaction_id)
+        record.move(TransactionState.REMOVED, call="remove", reason="removed on request", now=self._clock.now())
+        self._queue.remove(record)
+        await self._end(record)
+        return record.tx.model_copy(deep=True)
+
+    async def abort(self, transaction_id: str, reason: str = "aborted on request") -> Transaction:
+        """Abort a running transaction; its cleanup runs in the background."""
+        record = self._record(transaction_id)
+        await self._abort(record, reason, call="abort")
+        return record.tx.model_copy(deep=True)
+
+    async def get(self, transaction_id: str) -> Transaction:
+        """One transaction, as a copy."""
+        return self._record(transaction_id).tx.model_copy(deep=True)
+
+    async def list(self, state: TransactionState | None = None) -> list[Transaction]:
+        """Transactions known (queued, running and recent history), oldest first."""
+        return [r.tx.model_copy(deep=True) for r in self._records.values() if state is None or r.state is state]
+
+    async def wait(self, transaction_id: str, timeout: float | None = None) -> Transaction:
+        """Wait until the transaction has ended and its cleanup is done."""
+        record = self._record(transaction_id)
+        async with asyncio.timeout(timeout):
+            await record.settled.wait()
+        return record.tx.model_copy(deep=True)
+
+    def queued_count(self) -> int:
+        """Transactions waiting in the queue."""
+        return len(self._queue)
+
+    # -- the queue tick (figure 3.2) ---------------------------------------
+
+    async def tick(self) -> None:
+        """One queue tick: start what can start, take over where it pays off."""
+        async with self._tick_lock:
+            if self._cleaning:
+                return
+            alive = {r.id for r in self._records.values() if not r.settled.is_set()}
+            await self._resources.reclaim(alive)
+            view = ResourceView.build(await self._resources.list_resources(), await self._resources.leases())
+            if await self._abort_offline(view):
+                return
+            failed: set[tuple] = set()
+            for record in list(self._queue):
+                if record.signature in failed or record.state is not TransactionState.QUEUED:
+                    continue
+                plan = self._planner.plan(view, record.needs, record.tx.priority, record.id, self._weigher(record))
+                if plan is None:
+                    failed.add(record.signature)
+                    continue
+                if not await self._start(record, plan, view):
+                    self.request_tick()
+                    return
+                if plan.victims:
+                    return
+                view.take(record.id, record.tx.priority, plan.resource_ids)
+
+    async def _start(self, record: Record, plan: Plan, view: ResourceView) -> bool:
+        ids, priority = plan.resource_ids, record.tx.priority
+        try:
+            if plan.victims:
+                granted, _ = await self._resources.take(record.id, ids, priority)
+            else:
+                granted = await self._resources.acquire(record.id, ids, priority)
+        except (ResourceUnavailable, PriorityTooLow, UnknownResource) as exc:
+            log.info("start of %s lost a race: %s", record.id, exc)
+            return False
+        victims = [self._records[v] for v in sorted(plan.victims) if v in self._records]
+        for victim in victims:
+            if victim.state is TransactionState.RUNNING:
+                await self._abort(victim, f"taken over by {record.id}", call="take over")
+        self._queue.remove(record)
+        self._launch(record, plan, granted, {rid: view.resources[rid].robot for rid in ids}, victims)
+        await self._publish(record)
+        return True
+
+    def _launch(self, record: Record, plan: Plan, granted: list, robots: dict[str, str], victims: list) -> None:
+        record.move(TransactionState.RUNNING, call="start")
+        record.plan, record.robots, record.waits_for = plan, robots, victims
+        record.leases = {lease.resource_id: lease for lease in granted}
+        record.tx.leased = list(record.leases)
+        record.runner = asyncio.create_task(self._execute(record), name=f"transaction-{record.id}")
+        record.runner.add_done_callback(lambda _task: self._ensure_settled(record))
+
+    def _ensure_settled(self, record: Record) -> None:
+        # A runner cancelled before its first step never runs its own cleanup.
+        if not record.settled.is_set() and record not in self._settling:
+            self._settling.add(record)
+            task = asyncio.get_running_loop().create_task(self._settle(record))
+            task.add_done_callback(lambda _t: self._settling.discard(record))
+
+    async def _abort_offline(self, view: ResourceView) -> bool:
+        aborted = False
+        for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
+            lost = [
+                rid
+                for rid in record.leases
+                if rid not in view.resources or view.resources[rid].state is not ResourceState.ONLINE
+            ]
+            if lost:
+                await self._abort(record, f"resource {lost[0]!r} went offline", call="resource offline")
+                aborted = True
+        return aborted
+
+    # -- emergency stop ---------------------------------------------------
+
+    async def _emergency(self, record: Record) -> None:
+        kinds = set(self._catalogue.task_kinds[EMERGENCY_STOP].resources)
+        stopping = {r.id for r in self._records.values() if r.emergency and r is not record}
+        bases = [
+            r
+            for r in await self._resources.list_resources()
+            if r.kind in kinds and r.state is ResourceState.ONLINE and not stopping & set(r.holders)
+        ]
+        granted, displaced = [], []
+        if bases:
+            granted, displaced = await self._resources.take(record.id, [r.id for r in bases], record.tx.priority)
+        for holder in dict.fromkeys(lease.holder for lease in displaced):
+            victim = self._records.get(holder)
+            if victim is not None and victim.state is TransactionState.RUNNING:
+                await self._abort(victim, "emergency stop", call="emergency stop")
+        for queued in [r for r in self._queue if any(kinds & set(needs) for needs in r.needs)]:
+            queued.move(TransactionState.REMOVED, call="emergency stop", reason="emergency stop", now=self._clock.now())
+            self._queue.remove(queued)
+            await self._end(queued)
+        plan = Plan((), 0, frozenset(), 0.0)
+        self._launch(record, plan, granted, {r.id: r.robot for r in bases}, [])
+        await self._publish(record)
+
+    # -- running ----------------------------------------------------------
+
+    async def _execute(self, record: Record) -> None:
+        failure = None
+        try:
+            for victim in record.waits_for:
+                await victim.settled.wait()
+            failure = await self._run_lists(record)
+        except asyncio.CancelledError:
+            current = asyncio.current_task()
+            if current is not None:
+                current.uncancel()
+        if record.state is TransactionState.RUNNING:
+            if failure is None:
+                await self._finish(record)
+                return
+            await self._abort(record, failure, call="task failed", cancel=False)
+        await self._settle(record)
+
+    async def _run_lists(self, record: Record) -> str | None:
+        failure: str | None = None
+        try:
+            async with asyncio.TaskGroup() as group:
+                if record.emergency:
+                    for rid in record.leases:
+                        group.create_task(self._run_task(record, 0, 0, record.tx.task_lists[0].tasks[0], [rid]))
+                else:
+                    for index in range(len(record.tx.task_lists)):
+                        group.create_task(self._run_list(record, index))
+        except* _TaskFailed as failures:
+            failure = str(failures.exceptions[0])
+        return failure
+
+    async def _run_list(self, record: Record, index: int) -> None:
+        assert record.plan is not None
+        chosen = record.plan.candidates[index].resources
+        by_kind = dict(zip(record.needs[index], chosen, strict=True))
+        for position, task in enumerate(record.tx.task_lists[index].tasks):
+            await self._run_task(record, index, position, task, [by_kind[k] for k in task.resources])
+
+    async def _run_task(self, record: Record, index: int, position: int, task: Task, rids: list[str]) -> None:
+        run_id = f"{record.id}/{index}/{position}"
+        robot = record.robots[rids[0]] if rids else ""
+        if record.emergency:
+            run_id = f"{run_id}/{robot}"
+        context = {"transaction": record.id, "list": index, "position": position, "kind": task.kind, "robot": robot}
+        await self._bus.publish("task.started", {**context, "run_id": run_id}, source="transaction")
+        if task.kind in INTERNAL_TASKS:
+            result = await self._run_internal(task, run_id)
+        else:
+            leases = [record.leases[rid] for rid in rids]
+            result = await self._dispatcher.run(robot, task, leases, run_id)
+        outcome = {**context, "run_id": run_id, "reason": result.reason, "output": result.output}
+        if result.status is TaskStatus.SUCCEEDED:
+            await self._bus.publish("task.finished", outcome, source="transaction")
+            return
+        await self._bus.publish("task.failed", {**outcome, "status": result.status.value}, source="transaction")
+        where = f" on {robot}" if robot else ""
+        raise _TaskFailed(f"task {task.kind}{where} {result.status.value}: {result.reason or 'no reason given'}")
+
+    async def _run_internal(self, task: Task, run_id: str) -> TaskResult:
+        await self._clock.sleep(float(task.parameters["seconds"]))
+        return TaskResult(run_id=run_id, status=TaskStatus.SUCCEEDED)
+
+    # -- ending -----------------------------------------------------------
+
+    async def _abort(self, record: Record, reason: str, *, call: str, cancel: bool = True) -> None:
+        record.move(TransactionState.ABORTED, call=call, reason=reason, now=self._clock.now())
+        self._cleaning.add(record)
+        await self._publish(record)
+        if cancel and record.runner is not None:
+            record.runner.cancel()
+
+    async def _finish(self, record: Record) -> None:
+        record.move(TransactionState.FINISHED, call="finish", now=self._clock.now())
+        await self._resources.free_all(record.id)
+        await self._end(record)
+
+    async def _settle(self, record: Record) -> None:
+        try:
+            await self._resources.free_all(record.id)
+        finally:
+            self._cleaning.discard(record)
+            await self._end(record, publish=False)
+
+    async def _end(self, record: Record, *, publish: bool = True) -> None:
+        if publish:
+            await self._publish(record)
+        record.settled.set()
+        self._history.append(record.id)
+        while len(self._history) > self.config.history:
+            self._records.pop(self._history.popleft(), None)
+        self.request_tick()
+
+    # -- helpers ----------------------------------------------------------
+
+    def _new_record(self, tx: Transaction) -> Record:
+        needs = tuple(
+            tuple(sorted({kind for task in task_list.tasks for kind in task.resources})) for task_list in tx.task_lists
+        )
+        emergency = tx.task_lists[0].tasks[0].kind == EMERGENCY_STOP
+        if emergency:
+            tx.priority = self.config.emergency_priority
+        return Record(tx=tx, order=next(self._order), needs=needs, emergency=emergency)
+
+    def _weigher(self, record: Record):
+        if not record.tx.attributes:
+            return None
+        attributes = [(self.weights[name], argument) for name, argument in record.tx.attributes.items()]
+        lists = record.tx.task_lists
+
+        def weigh(index: int, robot: str) -> float:
+            return sum(weight.weight(argument, lists[index].tasks, robot) for weight, argument in attributes)
+
+        return weigh
+
+    def _record(self, transaction_id: str) -> Record:
+        record = self._records.get(transaction_id)
+        if record is None:
+            raise UnknownTransaction(f"no transaction {transaction_id!r}", transaction=transaction_id)
+        return record
+
+    async def _publish(self, record: Record) -> None:
+        await self._bus.publish(
+            f"transaction.{record.state.value}",
+            {"transaction": record.tx.model_dump(mode="json")},
+            source="transaction",
+        )
+
+    async def _loop(self) -> None:
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            try:
+                await self.tick()
+            except Exception:  # a tick must never kill the queue
+                log.exception("queue tick failed")
+
+    async def _periodic(self) -> None:
+        while True:
+            await self._clock.sleep(self.config.tick_interval)
+            self.request_tick()
+
+    async def _watch(self, subscription) -> None:
+        with contextlib.suppress(SubscriptionClosed):
+            async for event in subscription:
+                await self._on_resource_event(event)
+
+    async def _on_resource_event(self, event) -> None:
+        if event.type in ("resource.offline", "resource.removed"):
+            rid = event.payload["resource"]["id"]
+            for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
+                if rid in record.leases:
+                    await self._abort(record, f"resource {rid!r} went offline", call="resource offline")
+        elif event.type == "lease.displaced":
+            record = self._records.get(event.payload["lease"]["holder"])
+            if record is not None and record.state is TransactionState.RUNNING:
+                await self._abort(record, f"lease taken by {event.payload['by']}", call="lease displaced")
+        self.request_tick()
