@@ -32,7 +32,7 @@ from txrobot.services.exceptions import (
     UnknownResourceKind,
     UnknownRobot,
 )
-from txrobot.shared.bus import Bus
+from txrobot.shared.bus import Bus, Subscription, SubscriptionClosed
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Lease, Resource, ResourceState, Sharing
@@ -75,22 +75,39 @@ class ResourceService:
         self._entries: dict[str, _Entry] = {}
         self._robots: dict[str, list[str]] = {}
         self._last_heartbeat: dict[str, float] = {}
-        self._checker: asyncio.Task[None] | None = None
+        self._tasks: list[asyncio.Task[None]] = []
 
     # -- lifecycle -------------------------------------------------------
 
-    async def start(self) -> None:
-        """Start the heartbeat checker (idempotent)."""
-        if self._checker is None or self._checker.done():
-            self._checker = asyncio.create_task(self._check_loop(), name="resource-heartbeats")
+    async def start(self, *, parameters: Bus | None = None) -> None:
+        """Start the heartbeat checker (idempotent).
+
+        With ``parameters`` (a bus carrying the parameter server's events), a
+        change of ``heartbeat.timeout`` is applied as it is published.
+        """
+        if self._tasks:
+            return
+        self._tasks.append(asyncio.create_task(self._check_loop(), name="resource-heartbeats"))
+        if parameters is not None:
+            changes = parameters.subscribe("parameter.changed", owner=None)
+            self._tasks.append(asyncio.create_task(self._follow(changes), name="resource-parameters"))
 
     async def stop(self) -> None:
         """Stop the heartbeat checker (idempotent)."""
-        if self._checker is not None:
-            self._checker.cancel()
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
             with contextlib.suppress(asyncio.CancelledError):
-                await self._checker
-            self._checker = None
+                await task
+        self._tasks = []
+
+    async def _follow(self, changes: Subscription) -> None:
+        with contextlib.suppress(SubscriptionClosed):
+            async with changes:
+                async for event in changes:
+                    if event.payload.get("name") == "heartbeat.timeout":
+                        with contextlib.suppress(InvalidArgument, TypeError, ValueError):
+                            await self.set_heartbeat_timeout(float(event.payload["value"]))
 
     async def set_heartbeat_timeout(self, seconds: float) -> None:
         """Change the heartbeat timeout (e.g. from the parameter server)."""

@@ -143,11 +143,15 @@ class TransactionService:
 
     # -- public API ------------------------------------------------------
 
-    async def register(self, data: Transaction | Mapping[str, Any]) -> Transaction:
-        """Validate and queue a transaction; returns it with its id and state."""
-        tx = parse_transaction(
+    def validate(self, data: Transaction | Mapping[str, Any]) -> Transaction:
+        """The transaction as :meth:`register` would accept it, without registering it."""
+        return parse_transaction(
             data, catalogue=self._catalogue, weights=self.weights, max_priority=self.config.max_priority
         )
+
+    async def register(self, data: Transaction | Mapping[str, Any]) -> Transaction:
+        """Validate and queue a transaction; returns it with its id and state."""
+        tx = self.validate(data)
         tx.id = tx.id or f"tx-{next(self._order)}"
         if tx.id in self._records:
             raise DuplicateId(f"transaction id {tx.id!r} is taken", transaction=tx.id)

@@ -1,0 +1,225 @@
+"""The trigger service (thesis 3.2.1, figure 3.3).
+
+A trigger reacts to events of a type (a topic pattern), optionally filtered on
+the payload, and returns a transaction, which is registered with the
+transaction service. After firing it is removed, unless it repeats a number of
+times or is permanent. With transactions this expresses cyclic (a trigger on
+the end of its own transaction), periodic (a ``Wait`` task before the work),
+event-driven and priority-based behaviour.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import logging
+from collections.abc import Awaitable, Callable, Mapping
+from typing import Any
+
+from pydantic import ValidationError
+
+from txrobot.services._ids import check_id
+from txrobot.services.exceptions import (
+    DuplicateId,
+    InvalidArgument,
+    InvalidTemplate,
+    ServiceError,
+    UnknownEventType,
+    UnknownTrigger,
+)
+from txrobot.services.transaction import TransactionService
+from txrobot.shared.bus import Bus, InvalidTopic, SubscriptionClosed, matches, validate_pattern
+from txrobot.shared.catalogue import Catalogue, default_catalogue
+from txrobot.shared.models import Event, Transaction, TransactionState, Trigger, TriggerMode
+
+from ._template import check_filter, matches_filter, substitute
+
+__all__ = ["TriggerAction", "TriggerService"]
+
+log = logging.getLogger(__name__)
+
+#: A Python trigger: called with the event, may return a transaction.
+TriggerAction = Callable[[Event], "Transaction | Mapping[str, Any] | None | Awaitable[Transaction | Mapping[str, Any] | None]"]
+
+_ACTIVE = frozenset({TransactionState.QUEUED, TransactionState.RUNNING})
+
+
+class TriggerService:
+    """Registers triggers and fires them on matching events."""
+
+    def __init__(self, bus: Bus, transactions: TransactionService, *, catalogue: Catalogue | None = None) -> None:
+        self._bus = bus
+        self._transactions = transactions
+        self._catalogue = catalogue or default_catalogue()
+        self._triggers: dict[str, Trigger] = {}
+        self._actions: dict[str, TriggerAction] = {}
+        self._last_tx: dict[str, str] = {}
+        self._ids = itertools.count(1)
+        self._reader: asyncio.Task[None] | None = None
+        self._events = None
+
+    async def start(self) -> None:
+        """Start listening to the bus (idempotent)."""
+        if self._reader is None:
+            self._events = self._bus.subscribe("**", maxsize=65536, owner=None)
+            self._reader = asyncio.create_task(self._read(self._events), name="triggers")
+
+    async def stop(self) -> None:
+        """Stop listening (idempotent)."""
+        if self._reader is not None:
+            self._reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._reader
+            self._reader = None
+        if self._events is not None:
+            self._events.close()
+
+    @property
+    def dropped(self) -> int:
+        """Events the trigger service lost because it fell behind."""
+        return self._events.dropped if self._events is not None else 0
+
+    async def register(self, data: Trigger | Mapping[str, Any], action: TriggerAction | None = None) -> Trigger:
+        """Validate and register a trigger; ``action`` replaces its transaction template."""
+        trigger = self._parse(data, has_action=action is not None)
+        trigger.id = trigger.id or f"trigger-{next(self._ids)}"
+        if trigger.id in self._triggers:
+            raise DuplicateId(f"trigger id {trigger.id!r} is taken", trigger=trigger.id)
+        self._triggers[trigger.id] = trigger
+        if action is not None:
+            self._actions[trigger.id] = action
+        await self._publish("trigger.registered", trigger)
+        return trigger.model_copy(deep=True)
+
+    async def remove(self, trigger_id: str) -> Trigger:
+        """Remove a trigger."""
+        trigger = self._get(trigger_id)
+        await self._drop(trigger)
+        return trigger.model_copy(deep=True)
+
+    async def get(self, trigger_id: str) -> Trigger:
+        """One trigger, as a copy."""
+        return self._get(trigger_id).model_copy(deep=True)
+
+    async def list(self) -> list[Trigger]:
+        """Every registered trigger, oldest first."""
+        return [t.model_copy(deep=True) for t in self._triggers.values()]
+
+    async def handle(self, event: Event) -> list[str]:
+        """Fire every trigger matching ``event``; returns the registered transaction ids."""
+        registered = []
+        for trigger in list(self._triggers.values()):
+            if trigger.id in self._triggers and self._matches(trigger, event) and await self._may_fire(trigger):
+                tx_id = await self._fire(trigger, event)
+                if tx_id:
+                    registered.append(tx_id)
+        return registered
+
+    # -- internals -------------------------------------------------------
+
+    def _parse(self, data: Trigger | Mapping[str, Any], *, has_action: bool) -> Trigger:
+        raw = data.model_dump() if isinstance(data, Trigger) else dict(data)
+        raw.pop("fired", None)
+        try:
+            trigger = Trigger.model_validate(raw)
+        except ValidationError as exc:
+            error = exc.errors()[0]
+            where = ".".join(str(p) for p in error["loc"]) or "body"
+            raise InvalidArgument(f"invalid trigger: {where}: {error['msg']}", errors=exc.errors()) from exc
+        if trigger.id:
+            check_id(trigger.id, "trigger id")
+        self._check_event_type(trigger.event_type)
+        check_filter(trigger.filter)
+        if trigger.mode is TriggerMode.REPEAT and trigger.remaining < 1:
+            raise InvalidArgument("a repeating trigger needs remaining >= 1", remaining=trigger.remaining)
+        if trigger.transaction is None and not has_action:
+            raise InvalidArgument("a trigger needs a transaction (or a Python action)", trigger=trigger.id)
+        if trigger.transaction is not None:
+            self._transactions.validate(trigger.transaction)
+        return trigger
+
+    def _check_event_type(self, pattern: str) -> None:
+        try:
+            validate_pattern(pattern)
+        except InvalidTopic as exc:
+            raise UnknownEventType(str(exc), event_type=pattern) from exc
+        if not self._catalogue.knows_event_pattern(pattern):
+            known = ", ".join(sorted(t for t in self._catalogue.event_types if "." not in t))
+            raise UnknownEventType(
+                f"no known event type matches {pattern!r} (robot events: {known}; system: resource.*, "
+                "transaction.*, task.*, trigger.*, parameter.changed)",
+                event_type=pattern,
+            )
+
+    @staticmethod
+    def _matches(trigger: Trigger, event: Event) -> bool:
+        return matches(trigger.event_type, event.type) and matches_filter(trigger.filter, event.payload)
+
+    async def _may_fire(self, trigger: Trigger) -> bool:
+        if not trigger.skip_while_active or trigger.id not in self._last_tx:
+            return True
+        with contextlib.suppress(ServiceError):
+            previous = await self._transactions.get(self._last_tx[trigger.id])
+            return previous.state not in _ACTIVE
+        return True
+
+    async def _fire(self, trigger: Trigger, event: Event) -> str:
+        try:
+            tx = await self._build(trigger, event)
+            registered = await self._transactions.register(tx) if tx is not None else None
+        except (ServiceError, InvalidTemplate, ValueError, TypeError) as exc:
+            log.info("trigger %s failed on %s: %s", trigger.id, event.type, exc)
+            await self._publish("trigger.failed", trigger, event=event.seq, reason=str(exc))
+            return ""
+        trigger.fired += 1
+        tx_id = registered.id if registered is not None else ""
+        if tx_id:
+            self._last_tx[trigger.id] = tx_id
+        await self._publish("trigger.fired", trigger, event=event.seq, transaction=tx_id)
+        if trigger.mode is TriggerMode.ONCE or (
+            trigger.mode is TriggerMode.REPEAT and _decrement(trigger) == 0
+        ):
+            await self._drop(trigger)
+        return tx_id
+
+    async def _build(self, trigger: Trigger, event: Event) -> Transaction | Mapping[str, Any] | None:
+        action = self._actions.get(trigger.id)
+        if action is not None:
+            result = action(event)
+            return await result if asyncio.iscoroutine(result) else result
+        assert trigger.transaction is not None
+        template = trigger.transaction.model_dump(mode="json")
+        for task_list in template["task_lists"]:
+            for task in task_list["tasks"]:
+                task["parameters"] = substitute(task["parameters"], event.payload)
+        template["id"] = ""
+        return template
+
+    async def _drop(self, trigger: Trigger) -> None:
+        self._triggers.pop(trigger.id, None)
+        self._actions.pop(trigger.id, None)
+        self._last_tx.pop(trigger.id, None)
+        await self._publish("trigger.removed", trigger)
+
+    def _get(self, trigger_id: str) -> Trigger:
+        trigger = self._triggers.get(trigger_id)
+        if trigger is None:
+            raise UnknownTrigger(f"no trigger {trigger_id!r}", trigger=trigger_id)
+        return trigger
+
+    async def _publish(self, topic: str, trigger: Trigger, **extra: Any) -> None:
+        await self._bus.publish(topic, {"trigger": trigger.model_dump(mode="json"), **extra}, source="trigger")
+
+    async def _read(self, events) -> None:
+        with contextlib.suppress(SubscriptionClosed):
+            async for event in events:
+                try:
+                    await self.handle(event)
+                except Exception:  # one bad trigger must not stop the others
+                    log.exception("handling %s failed", event.type)
+
+
+def _decrement(trigger: Trigger) -> int:
+    trigger.remaining -= 1
+    return trigger.remaining

@@ -1,0 +1,96 @@
+"""The control plane in one object: bus, parameters, resources, transactions, triggers.
+
+``async with ControlPlane() as plane:`` starts the services on their embedded
+defaults and stops them cleanly (running transactions are aborted and their
+leases freed) on exit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from txrobot.services.parameters import ParameterService, default_parameters
+from txrobot.services.resource import ResourceConfig, ResourceService
+from txrobot.services.transaction import TransactionConfig, TransactionService
+from txrobot.services.trigger import TriggerService
+from txrobot.shared.bus import Bus, InProcessBus
+from txrobot.shared.catalogue import Catalogue, default_catalogue
+from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.robot import InProcessLink, RobotNode
+
+__all__ = ["ControlPlane", "ControlPlaneConfig"]
+
+
+@dataclass
+class ControlPlaneConfig:
+    """Settings of the whole control plane."""
+
+    resource: ResourceConfig = field(default_factory=ResourceConfig)
+    """Heartbeat timeout and check interval."""
+    transaction: TransactionConfig = field(default_factory=TransactionConfig)
+    """Priorities, tick interval, history and search limits."""
+    heartbeat_interval: float = 0.5
+    """Seconds between heartbeats of in-process robot nodes."""
+
+
+class ControlPlane:
+    """Wires the services together over one bus."""
+
+    def __init__(
+        self,
+        *,
+        config: ControlPlaneConfig | None = None,
+        clock: Clock | None = None,
+        bus: Bus | None = None,
+        catalogue: Catalogue | None = None,
+    ) -> None:
+        self.config = config or ControlPlaneConfig()
+        self.clock = clock or MonotonicClock()
+        self.bus = bus or InProcessBus(self.clock)
+        self.catalogue = catalogue or default_catalogue()
+        self.parameters = ParameterService(self.bus, default_parameters())
+        self.resources = ResourceService(
+            self.bus, catalogue=self.catalogue, clock=self.clock, config=self.config.resource
+        )
+        self.transactions = TransactionService(
+            self.bus, self.resources, catalogue=self.catalogue, clock=self.clock, config=self.config.transaction
+        )
+        self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
+        self.links: list[InProcessLink] = []
+
+    async def start(self) -> None:
+        """Start every service."""
+        await self.parameters.set("heartbeat.timeout", self.config.resource.heartbeat_timeout)
+        await self.resources.start(parameters=self.bus)
+        await self.transactions.start()
+        await self.triggers.start()
+
+    async def add_robot(self, node: RobotNode) -> InProcessLink:
+        """Connect an in-process robot node and start it."""
+        link = InProcessLink(
+            node, self.bus, self.resources, clock=self.clock, heartbeat_interval=self.config.heartbeat_interval
+        )
+        await link.start()
+        self.links.append(link)
+        return link
+
+    async def stop(self) -> None:
+        """Stop robots and services; idempotent."""
+        await self.triggers.stop()
+        await self.transactions.stop()
+        for link in self.links:
+            await link.stop()
+        self.links.clear()
+        await self.resources.stop()
+        await self.bus.close()
+
+    async def __aenter__(self) -> ControlPlane:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def locations(self) -> dict[str, dict[str, float]]:
+        """The named locations of the map, from the parameter server."""
+        return (await self.parameters.list())["map.locations"]
