@@ -102,6 +102,7 @@ class TransactionService:
         self._settling: set[Record] = set()
         self._history: deque[str] = deque()
         self._order = itertools.count(1)
+        self._ids = itertools.count(1)
         self._wake = asyncio.Event()
         self._tick_lock = asyncio.Lock()
         self._tasks: list[asyncio.Task[None]] = []
@@ -152,7 +153,7 @@ class TransactionService:
     async def register(self, data: Transaction | Mapping[str, Any]) -> Transaction:
         """Validate and queue a transaction; returns it with its id and state."""
         tx = self.validate(data)
-        tx.id = tx.id or f"tx-{next(self._order)}"
+        tx.id = tx.id or self._next_id()
         if tx.id in self._records:
             raise DuplicateId(f"transaction id {tx.id!r} is taken", transaction=tx.id)
         tx.created_at = self._clock.now()
@@ -399,6 +400,11 @@ class TransactionService:
         self.request_tick()
 
     # -- helpers ----------------------------------------------------------
+
+    def _next_id(self) -> str:
+        while (candidate := f"tx-{next(self._ids)}") in self._records:
+            pass
+        return candidate
 
     def _new_record(self, tx: Transaction) -> Record:
         needs = tuple(

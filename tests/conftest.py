@@ -1,0 +1,63 @@
+"""Shared fixtures: a fast control plane and simulated Loomos on the real clock."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Any
+
+import pytest
+
+from txrobot.services.resource import ResourceConfig
+from txrobot.services.transaction import TransactionConfig
+from txrobot.shared.robot import InProcessLink
+from txrobot.system import ControlPlane, ControlPlaneConfig
+from txrobot.twin import FakeLoomo
+
+#: Simulated task time factor: a 7 m drive takes 70 ms.
+TIME_SCALE = 0.01
+
+
+def fast_config() -> ControlPlaneConfig:
+    """Short timeouts so tests finish quickly."""
+    return ControlPlaneConfig(
+        resource=ResourceConfig(heartbeat_timeout=0.4, check_interval=0.05),
+        transaction=TransactionConfig(tick_interval=0.05),
+        heartbeat_interval=0.05,
+    )
+
+
+@pytest.fixture
+async def plane() -> AsyncIterator[ControlPlane]:
+    async with ControlPlane(config=fast_config()) as control_plane:
+        yield control_plane
+
+
+AddLoomo = Callable[..., Awaitable[InProcessLink]]
+
+
+@pytest.fixture
+def add_loomo(plane: ControlPlane) -> AddLoomo:
+    """``await add_loomo("loomo-1", x_cm=..., y_cm=...)`` connects a FakeLoomo."""
+
+    async def add(robot_id: str, **kwargs: Any) -> InProcessLink:
+        locations = await plane.locations()
+        kwargs.setdefault("time_scale", TIME_SCALE)
+        return await plane.add_robot(FakeLoomo(robot_id, locations=lambda: locations, **kwargs))
+
+    return add
+
+
+async def eventually(predicate: Callable[[], Any], timeout: float = 3.0, interval: float = 0.01) -> Any:
+    """Poll ``predicate`` (sync or async) until it is truthy; fail after ``timeout``."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while True:
+        value = predicate()
+        if asyncio.iscoroutine(value):
+            value = await value
+        if value:
+            return value
+        if loop.time() > deadline:
+            raise AssertionError(f"condition not met within {timeout} s")
+        await asyncio.sleep(interval)
