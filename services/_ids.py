@@ -17,7 +17,9 @@ def check_id(value: object, what: str = "id", *, topic_safe: bool = False) -> st
     """``value`` if it is a valid identifier, else :class:`InvalidArgument`."""
     pattern = TOPIC_SAFE_ID if topic_safe else ID_PATTERN
     if not isinstance(value, str) or not pattern.match(value):
-        allowed = "1-64 letters, digits, '_' and '-'" if topic_safe else "1-128 letters, digits, '_', '.', ':', '-'"
+        allowed = (
+            "1-64 letters, digits, '_' and '-'" if topic_safe else "1-128 letters, digits, '_', '.', ':', '-'"
+        )
         raise InvalidArgument(
             f"invalid {what} {value!r}: {allowed}",
             field=what,

@@ -7,12 +7,12 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
 import pytest
-
 from txrobot.services.resource import ResourceConfig
 from txrobot.services.transaction import TransactionConfig
 from txrobot.shared.robot import InProcessLink
-from txrobot.system import ControlPlane, ControlPlaneConfig
 from txrobot.twin import FakeLoomo
+
+from txrobot.system import ControlPlane, ControlPlaneConfig
 
 #: Simulated task time factor: a 7 m drive takes 70 ms.
 TIME_SCALE = 0.01

@@ -5,9 +5,9 @@ from __future__ import annotations
 import asyncio
 
 from conftest import eventually
+from txrobot.shared.models import TransactionState
 
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
-from txrobot.shared.models import TransactionState
 
 
 async def test_figure_3_6_patrol_greet_fall_help_then_patrol_resumes(plane, add_loomo):
@@ -19,8 +19,12 @@ async def test_figure_3_6_patrol_greet_fall_help_then_patrol_resumes(plane, add_
     first_patrol = await plane.transactions.register(patrol_transaction())
 
     # The patrol drives T1 -> T2 -> T3 and repeats.
-    await eventually(lambda: [p for k, p in loomo.log if k == "LoomoDrive"][:4] == [
-        {"location": "T1"}, {"location": "T2"}, {"location": "T3"}, {"location": "T1"}])
+    await eventually(
+        lambda: (
+            [p for k, p in loomo.log if k == "LoomoDrive"][:4]
+            == [{"location": "T1"}, {"location": "T2"}, {"location": "T3"}, {"location": "T1"}]
+        )
+    )
     assert (await plane.transactions.get(first_patrol.id)).state is TransactionState.FINISHED
 
     # A detected person is greeted while the patrol keeps the base.
@@ -63,6 +67,7 @@ async def test_figure_3_6_fall_with_a_yes_does_not_call_for_help(plane, add_loom
         await plane.triggers.register(trigger)
     await plane.transactions.register(patrol_transaction())
     await plane.bus.publish("PersonFall", {"x_cm": 100.0, "y_cm": 100.0})
+
     async def fall_transactions():
         return [tx for tx in await plane.transactions.list() if tx.label == "fall"]
 

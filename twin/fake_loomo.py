@@ -20,7 +20,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Resource, RobotPose, Sharing, Task
@@ -52,7 +52,7 @@ class LoomoLimits:
 class FakeLoomo(RobotNode):
     """A simulated Loomo with the five resources of thesis 3.2.2."""
 
-    KINDS = {
+    KINDS: ClassVar[dict[str, tuple[str, Sharing]]] = {
         "base": ("LoomoBase", Sharing.EXCLUSIVE),
         "voice": ("LoomoVoice", Sharing.EXCLUSIVE),
         "head": ("LoomoHead", Sharing.EXCLUSIVE),
@@ -93,8 +93,13 @@ class FakeLoomo(RobotNode):
         ]
 
     def pose(self) -> RobotPose:
-        return RobotPose(robot=self.robot_id, x_cm=self.x_cm, y_cm=self.y_cm, theta_deg=self.theta_deg,
-                         timestamp=self._clock.now())
+        return RobotPose(
+            robot=self.robot_id,
+            x_cm=self.x_cm,
+            y_cm=self.y_cm,
+            theta_deg=self.theta_deg,
+            timestamp=self._clock.now(),
+        )
 
     async def stop_motion(self) -> None:
         self.stopped += 1
@@ -148,7 +153,9 @@ class FakeLoomo(RobotNode):
         self.head = (pitch, yaw)
         return {"pitch": pitch, "yaw": yaw}
 
-    async def _do_LoomoWaitForUserResponse(self, params: Mapping[str, Any], context: TaskContext) -> Mapping[str, Any]:
+    async def _do_LoomoWaitForUserResponse(
+        self, params: Mapping[str, Any], context: TaskContext
+    ) -> Mapping[str, Any]:
         expected = params.get("expected", "yes")
         if expected not in ("yes", "no"):
             raise TaskRefused(f"expected response must be 'yes' or 'no', got {expected!r}")

@@ -12,7 +12,15 @@ from txrobot.twin import FakeLoomo
 
 __all__ = ["describe", "run_figure_3_6"]
 
-_SHOWN = ("transaction.", "trigger.fired", "trigger.failed", "PersonDetected", "PersonFall", "LoomoBad", "task.failed")
+_SHOWN = (
+    "transaction.",
+    "trigger.fired",
+    "trigger.failed",
+    "PersonDetected",
+    "PersonFall",
+    "LoomoBad",
+    "task.failed",
+)
 
 
 def describe(event: Event) -> str | None:
@@ -24,7 +32,8 @@ def describe(event: Event) -> str | None:
         reason = f" ({tx['reason']})" if tx.get("reason") else ""
         return f"{event.type:<24} {tx['id']:<8} {tx.get('label', ''):<8} p={tx['priority']}{reason}"
     if event.type.startswith("trigger."):
-        return f"{event.type:<24} {event.payload['trigger'].get('label', '')} -> {event.payload.get('transaction', '')}"
+        label = event.payload["trigger"].get("label", "")
+        return f"{event.type:<24} {label} -> {event.payload.get('transaction', '')}"
     return f"{event.type:<24} {event.payload}"
 
 
@@ -53,8 +62,16 @@ async def run_figure_3_6(time_scale: float = 0.02, out: Callable[[str], None] = 
     ok = (
         "Hello! Nice to see you." in said
         and "Calling for help now." in said
-        and any(e.type == "transaction.aborted" and "taken over" in e.payload["transaction"]["reason"] for e in seen)
-        and sum(1 for e in seen if e.type == "transaction.running" and e.payload["transaction"]["label"] == "patrol") >= 2
+        and any(
+            e.type == "transaction.aborted" and "taken over" in e.payload["transaction"]["reason"]
+            for e in seen
+        )
+        and sum(
+            1
+            for e in seen
+            if e.type == "transaction.running" and e.payload["transaction"]["label"] == "patrol"
+        )
+        >= 2
     )
     out(f"spoken: {said}")
     out("figure 3.6: all steps happened" if ok else "figure 3.6: some steps are missing")

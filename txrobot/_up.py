@@ -23,8 +23,9 @@ async def run_up(args: argparse.Namespace) -> int:
         locations = await plane.locations()
         for index in range(args.robots):
             x, y = _START_POSITIONS[index % len(_START_POSITIONS)]
-            node = FakeLoomo(f"loomo-{index + 1}", x_cm=x, y_cm=y, locations=lambda: locations,
-                             time_scale=args.time_scale)
+            node = FakeLoomo(
+                f"loomo-{index + 1}", x_cm=x, y_cm=y, locations=lambda: locations, time_scale=args.time_scale
+            )
             await plane.add_robot(node)
         if args.figure_3_6:
             for trigger in figure_3_6_triggers():

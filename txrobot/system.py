@@ -53,7 +53,11 @@ class ControlPlane:
             self.bus, catalogue=self.catalogue, clock=self.clock, config=self.config.resource
         )
         self.transactions = TransactionService(
-            self.bus, self.resources, catalogue=self.catalogue, clock=self.clock, config=self.config.transaction
+            self.bus,
+            self.resources,
+            catalogue=self.catalogue,
+            clock=self.clock,
+            config=self.config.transaction,
         )
         self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
         self.links: list[InProcessLink] = []
@@ -68,7 +72,11 @@ class ControlPlane:
     async def add_robot(self, node: RobotNode) -> InProcessLink:
         """Connect an in-process robot node and start it."""
         link = InProcessLink(
-            node, self.bus, self.resources, clock=self.clock, heartbeat_interval=self.config.heartbeat_interval
+            node,
+            self.bus,
+            self.resources,
+            clock=self.clock,
+            heartbeat_interval=self.config.heartbeat_interval,
         )
         await link.start()
         self.links.append(link)

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
-
 from txrobot.services.exceptions import DuplicateId, InvalidArgument, InvalidParameterValue, UnknownParameter
 from txrobot.shared.bus import Bus
 
@@ -74,7 +73,11 @@ class ParameterService:
         self._values[name] = validated
         await self._bus.publish(
             "parameter.changed",
-            {"name": name, "value": self._jsonable(name, validated), "previous": self._jsonable(name, previous)},
+            {
+                "name": name,
+                "value": self._jsonable(name, validated),
+                "previous": self._jsonable(name, previous),
+            },
             source="parameters",
         )
         return copy.deepcopy(validated)

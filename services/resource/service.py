@@ -20,6 +20,7 @@ from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from pydantic import ValidationError
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
     DuplicateId,
@@ -116,7 +117,9 @@ class ResourceService:
 
     # -- registration and heartbeats -------------------------------------
 
-    async def register_robot(self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]) -> list[Resource]:
+    async def register_robot(
+        self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]
+    ) -> list[Resource]:
         """Register (or re-register) ``robot`` with ``resources``; all go online.
 
         Re-registering keeps the epochs and leases of resources that stay and
@@ -230,7 +233,9 @@ class ResourceService:
                 )
         return await self._grant(holder, entries, priority)
 
-    async def take(self, holder: str, resource_ids: Iterable[str], priority: int) -> tuple[list[Lease], list[Lease]]:
+    async def take(
+        self, holder: str, resource_ids: Iterable[str], priority: int
+    ) -> tuple[list[Lease], list[Lease]]:
         """Lease every resource, displacing lower-priority holders.
 
         Returns ``(granted, displaced)``. Each displaced holder is told with a
@@ -290,7 +295,9 @@ class ResourceService:
         for lease in orphans:
             self._release(self._entries[lease.resource_id], lease.holder)
         for lease in orphans:
-            await self._publish("resource.freed", resource_id=lease.resource_id, holder=lease.holder, reclaimed=True)
+            await self._publish(
+                "resource.freed", resource_id=lease.resource_id, holder=lease.holder, reclaimed=True
+            )
         return orphans
 
     async def check_lease(self, lease: Lease) -> None:
@@ -315,7 +322,9 @@ class ResourceService:
         entries = [self._entry(rid) for rid in ids]
         for entry in entries:
             if entry.resource.state is not ResourceState.ONLINE:
-                raise ResourceUnavailable(f"resource {entry.resource.id!r} is offline", resource_id=entry.resource.id)
+                raise ResourceUnavailable(
+                    f"resource {entry.resource.id!r} is offline", resource_id=entry.resource.id
+                )
         return entries
 
     async def _grant(self, holder: str, entries: list[_Entry], priority: int) -> list[Lease]:
@@ -352,27 +361,34 @@ class ResourceService:
             raise UnknownRobot(f"no robot {robot!r}", robot=robot)
         return ids
 
-    def _validate_resources(self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]) -> list[Resource]:
+    def _validate_resources(
+        self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]
+    ) -> list[Resource]:
         if not resources:
             raise InvalidArgument(f"robot {robot!r} registers no resources", robot=robot)
-        specs = [r if isinstance(r, Resource) else Resource.model_validate({"robot": robot, **r}) for r in resources]
+        specs = [r if isinstance(r, Resource) else _parse_resource(robot, r) for r in resources]
         seen: set[str] = set()
         for spec in specs:
             check_id(spec.id, "resource id")
             if spec.robot != robot:
-                raise InvalidArgument(f"resource {spec.id!r} belongs to {spec.robot!r}, not {robot!r}", robot=robot)
+                raise InvalidArgument(
+                    f"resource {spec.id!r} belongs to {spec.robot!r}, not {robot!r}", robot=robot
+                )
             if spec.id in seen:
                 raise DuplicateId(f"resource id {spec.id!r} listed twice", resource_id=spec.id)
             seen.add(spec.id)
             owner = self._entries.get(spec.id)
             if owner is not None and owner.resource.robot != robot:
-                raise DuplicateId(f"resource id {spec.id!r} belongs to {owner.resource.robot!r}", resource_id=spec.id)
+                raise DuplicateId(
+                    f"resource id {spec.id!r} belongs to {owner.resource.robot!r}", resource_id=spec.id
+                )
             expected = self._catalogue.resource_kinds.get(spec.kind)
             if expected is None:
                 raise UnknownResourceKind(f"unknown resource kind {spec.kind!r}", kind=spec.kind)
             if spec.sharing is not expected:
                 raise InvalidArgument(
-                    f"resource kind {spec.kind!r} is {expected.value}, not {spec.sharing.value}", kind=spec.kind
+                    f"resource kind {spec.kind!r} is {expected.value}, not {spec.sharing.value}",
+                    kind=spec.kind,
                 )
         return specs
 
@@ -391,6 +407,15 @@ class ResourceService:
 
     async def _publish(self, topic: str, **payload: Any) -> None:
         await self._bus.publish(topic, payload, source="resource")
+
+
+def _parse_resource(robot: str, data: Mapping[str, Any]) -> Resource:
+    try:
+        return Resource.model_validate({"robot": robot, **data})
+    except ValidationError as exc:
+        error = exc.errors()[0]
+        where = ".".join(str(p) for p in error["loc"]) or "resource"
+        raise InvalidArgument(f"invalid resource: {where}: {error['msg']}", robot=robot) from exc
 
 
 def _blocking_holders(entry: _Entry, holder: str) -> list[str]:

@@ -50,7 +50,9 @@ class ResourceView:
                 view.by_robot_kind[(resource.robot, resource.kind)].append(resource.id)
                 view.robots_by_kind[resource.kind].add(resource.robot)
         for lease in leases:
-            view.holder_priority[lease.holder] = max(lease.priority, view.holder_priority.get(lease.holder, -1))
+            view.holder_priority[lease.holder] = max(
+                lease.priority, view.holder_priority.get(lease.holder, -1)
+            )
             view.holder_resources[lease.holder].add(lease.resource_id)
         return view
 
@@ -147,10 +149,16 @@ class Planner:
             found = self._mixed(view, kinds, priority, holder)
         return heapq.nsmallest(self.per_list, found, key=lambda c: c.rank)
 
-    def _mixed(self, view: ResourceView, kinds: tuple[str, ...], priority: int, holder: str) -> list[Candidate]:
+    def _mixed(
+        self, view: ResourceView, kinds: tuple[str, ...], priority: int, holder: str
+    ) -> list[Candidate]:
         picks = []
         for kind in kinds:
-            ids = [rid for robot in sorted(view.robots_by_kind.get(kind, ())) for rid in view.by_robot_kind[(robot, kind)]]
+            ids = [
+                rid
+                for robot in sorted(view.robots_by_kind.get(kind, ()))
+                for rid in view.by_robot_kind[(robot, kind)]
+            ]
             picks.append(self._pick(view, ids, priority, holder))
         if None in picks:
             return []

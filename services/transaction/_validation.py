@@ -6,7 +6,6 @@ from collections.abc import Mapping
 from typing import Any
 
 from pydantic import ValidationError
-
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
     EmptyTransaction,
@@ -40,7 +39,9 @@ def parse_transaction(
         check_id(tx.id, "transaction id")
     if not 0 <= tx.priority <= max_priority:
         raise InvalidPriority(
-            f"priority {tx.priority} is outside 0..{max_priority}", priority=tx.priority, max_priority=max_priority
+            f"priority {tx.priority} is outside 0..{max_priority}",
+            priority=tx.priority,
+            max_priority=max_priority,
         )
     _check_shape(tx)
     for index, task_list in enumerate(tx.task_lists):
@@ -71,7 +72,9 @@ def _check_shape(tx: Transaction) -> None:
     if not tx.task_lists:
         raise EmptyTransaction("a transaction needs at least one task list", transaction=tx.id)
     if len(tx.task_lists) > MAX_TASK_LISTS:
-        raise InvalidArgument(f"at most {MAX_TASK_LISTS} task lists per transaction", count=len(tx.task_lists))
+        raise InvalidArgument(
+            f"at most {MAX_TASK_LISTS} task lists per transaction", count=len(tx.task_lists)
+        )
     for index, task_list in enumerate(tx.task_lists):
         if not task_list.tasks:
             raise EmptyTransaction(f"task_lists[{index}] has no tasks", transaction=tx.id, index=index)
@@ -91,8 +94,14 @@ def _fill_task(task: Any, catalogue: Catalogue, *, where: str) -> None:
     task.resources = list(kind.resources)
     if task.kind == "Wait":
         seconds = task.parameters.get("seconds")
-        if isinstance(seconds, bool) or not isinstance(seconds, int | float) or not 0 <= seconds <= MAX_WAIT_SECONDS:
-            raise InvalidArgument(f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}", kind="Wait")
+        if (
+            isinstance(seconds, bool)
+            or not isinstance(seconds, int | float)
+            or not 0 <= seconds <= MAX_WAIT_SECONDS
+        ):
+            raise InvalidArgument(
+                f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}", kind="Wait"
+            )
 
 
 def _check_emergency(tx: Transaction) -> None:

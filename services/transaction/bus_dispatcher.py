@@ -63,7 +63,9 @@ class BusTaskDispatcher(TaskDispatcher):
         finally:
             self._pending.pop(run_id, None)
 
-    async def _send_start(self, robot: str, task: Task, leases: Sequence[Lease], run_id: str) -> TaskResult | None:
+    async def _send_start(
+        self, robot: str, task: Task, leases: Sequence[Lease], run_id: str
+    ) -> TaskResult | None:
         payload = {
             "run_id": run_id,
             "task": task.model_dump(mode="json"),
@@ -74,10 +76,14 @@ class BusTaskDispatcher(TaskDispatcher):
                 f"robot.{robot}.task.start", payload, timeout=self.start_timeout, source="transaction"
             )
         except RequestTimeout:
-            return TaskResult(run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} did not answer")
+            return TaskResult(
+                run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} did not answer"
+            )
         if not reply.payload.get("accepted"):
             reason = str(reply.payload.get("reason", "refused"))
-            return TaskResult(run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} refused: {reason}")
+            return TaskResult(
+                run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} refused: {reason}"
+            )
         return None
 
     async def _cancel(self, robot: str, run_id: str, future: asyncio.Future[TaskResult]) -> None:
@@ -98,5 +104,9 @@ class BusTaskDispatcher(TaskDispatcher):
                     future.set_result(TaskResult.model_validate(event.payload))
                 except ValueError as exc:
                     future.set_result(
-                        TaskResult(run_id=event.payload["run_id"], status=TaskStatus.FAILED, reason=f"bad result: {exc}")
+                        TaskResult(
+                            run_id=event.payload["run_id"],
+                            status=TaskStatus.FAILED,
+                            reason=f"bad result: {exc}",
+                        )
                     )

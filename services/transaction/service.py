@@ -176,7 +176,9 @@ class TransactionService:
     async def remove(self, transaction_id: str) -> Transaction:
         """Remove a queued transaction."""
         record = self._record(transaction_id)
-        record.move(TransactionState.REMOVED, call="remove", reason="removed on request", now=self._clock.now())
+        record.move(
+            TransactionState.REMOVED, call="remove", reason="removed on request", now=self._clock.now()
+        )
         self._queue.remove(record)
         await self._end(record)
         return record.tx.model_copy(deep=True)
@@ -193,7 +195,9 @@ class TransactionService:
 
     async def list(self, state: TransactionState | None = None) -> list[Transaction]:
         """Transactions known (queued, running and recent history), oldest first."""
-        return [r.tx.model_copy(deep=True) for r in self._records.values() if state is None or r.state is state]
+        return [
+            r.tx.model_copy(deep=True) for r in self._records.values() if state is None or r.state is state
+        ]
 
     async def wait(self, transaction_id: str, timeout: float | None = None) -> Transaction:
         """Wait until the transaction has ended and its cleanup is done."""
@@ -222,7 +226,9 @@ class TransactionService:
             for record in list(self._queue):
                 if record.signature in failed or record.state is not TransactionState.QUEUED:
                     continue
-                plan = self._planner.plan(view, record.needs, record.tx.priority, record.id, self._weigher(record))
+                plan = self._planner.plan(
+                    view, record.needs, record.tx.priority, record.id, self._weigher(record)
+                )
                 if plan is None:
                     failed.add(record.signature)
                     continue
@@ -252,7 +258,9 @@ class TransactionService:
         await self._publish(record)
         return True
 
-    def _launch(self, record: Record, plan: Plan, granted: list, robots: dict[str, str], victims: list) -> None:
+    def _launch(
+        self, record: Record, plan: Plan, granted: list, robots: dict[str, str], victims: list
+    ) -> None:
         record.move(TransactionState.RUNNING, call="start")
         record.plan, record.robots, record.waits_for = plan, robots, victims
         record.leases = {lease.resource_id: lease for lease in granted}
@@ -292,13 +300,20 @@ class TransactionService:
         ]
         granted, displaced = [], []
         if bases:
-            granted, displaced = await self._resources.take(record.id, [r.id for r in bases], record.tx.priority)
+            granted, displaced = await self._resources.take(
+                record.id, [r.id for r in bases], record.tx.priority
+            )
         for holder in dict.fromkeys(lease.holder for lease in displaced):
             victim = self._records.get(holder)
             if victim is not None and victim.state is TransactionState.RUNNING:
                 await self._abort(victim, "emergency stop", call="emergency stop")
         for queued in [r for r in self._queue if any(kinds & set(needs) for needs in r.needs)]:
-            queued.move(TransactionState.REMOVED, call="emergency stop", reason="emergency stop", now=self._clock.now())
+            queued.move(
+                TransactionState.REMOVED,
+                call="emergency stop",
+                reason="emergency stop",
+                now=self._clock.now(),
+            )
             self._queue.remove(queued)
             await self._end(queued)
         plan = Plan((), 0, frozenset(), 0.0)
@@ -330,7 +345,9 @@ class TransactionService:
             async with asyncio.TaskGroup() as group:
                 if record.emergency:
                     for rid in record.leases:
-                        group.create_task(self._run_task(record, 0, 0, record.tx.task_lists[0].tasks[0], [rid]))
+                        group.create_task(
+                            self._run_task(record, 0, 0, record.tx.task_lists[0].tasks[0], [rid])
+                        )
                 else:
                     for index in range(len(record.tx.task_lists)):
                         group.create_task(self._run_list(record, index))
@@ -350,7 +367,13 @@ class TransactionService:
         robot = record.robots[rids[0]] if rids else ""
         if record.emergency:
             run_id = f"{run_id}/{robot}"
-        context = {"transaction": record.id, "list": index, "position": position, "kind": task.kind, "robot": robot}
+        context = {
+            "transaction": record.id,
+            "list": index,
+            "position": position,
+            "kind": task.kind,
+            "robot": robot,
+        }
         await self._bus.publish("task.started", {**context, "run_id": run_id}, source="transaction")
         if task.kind in INTERNAL_TASKS:
             result = await self._run_internal(task, run_id)
@@ -361,9 +384,13 @@ class TransactionService:
         if result.status is TaskStatus.SUCCEEDED:
             await self._bus.publish("task.finished", outcome, source="transaction")
             return
-        await self._bus.publish("task.failed", {**outcome, "status": result.status.value}, source="transaction")
+        await self._bus.publish(
+            "task.failed", {**outcome, "status": result.status.value}, source="transaction"
+        )
         where = f" on {robot}" if robot else ""
-        raise _TaskFailed(f"task {task.kind}{where} {result.status.value}: {result.reason or 'no reason given'}")
+        raise _TaskFailed(
+            f"task {task.kind}{where} {result.status.value}: {result.reason or 'no reason given'}"
+        )
 
     async def _run_internal(self, task: Task, run_id: str) -> TaskResult:
         await self._clock.sleep(float(task.parameters["seconds"]))
@@ -408,7 +435,8 @@ class TransactionService:
 
     def _new_record(self, tx: Transaction) -> Record:
         needs = tuple(
-            tuple(sorted({kind for task in task_list.tasks for kind in task.resources})) for task_list in tx.task_lists
+            tuple(sorted({kind for task in task_list.tasks for kind in task.resources}))
+            for task_list in tx.task_lists
         )
         emergency = tx.task_lists[0].tasks[0].kind == EMERGENCY_STOP
         if emergency:

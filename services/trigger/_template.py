@@ -53,7 +53,7 @@ def substitute(value: Any, payload: Mapping[str, Any]) -> Any:
     if isinstance(value, str) and value.startswith(EVENT_PREFIX):
         found = lookup(payload, value[len(EVENT_PREFIX) :])
         if found is _MISSING:
-            raise InvalidTemplate(f"the event has no {value[len(EVENT_PREFIX):]!r}", reference=value)
+            raise InvalidTemplate(f"the event has no {value[len(EVENT_PREFIX) :]!r}", reference=value)
         return found
     if isinstance(value, dict):
         return {key: substitute(item, payload) for key, item in value.items()}

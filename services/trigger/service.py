@@ -18,7 +18,6 @@ from collections.abc import Awaitable, Callable, Mapping
 from typing import Any
 
 from pydantic import ValidationError
-
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
     DuplicateId,
@@ -40,7 +39,8 @@ __all__ = ["TriggerAction", "TriggerService"]
 log = logging.getLogger(__name__)
 
 #: A Python trigger: called with the event, may return a transaction.
-TriggerAction = Callable[[Event], "Transaction | Mapping[str, Any] | None | Awaitable[Transaction | Mapping[str, Any] | None]"]
+TriggerResult = Transaction | Mapping[str, Any] | None
+TriggerAction = Callable[[Event], TriggerResult | Awaitable[TriggerResult]]
 
 _ACTIVE = frozenset({TransactionState.QUEUED, TransactionState.RUNNING})
 
@@ -48,7 +48,9 @@ _ACTIVE = frozenset({TransactionState.QUEUED, TransactionState.RUNNING})
 class TriggerService:
     """Registers triggers and fires them on matching events."""
 
-    def __init__(self, bus: Bus, transactions: TransactionService, *, catalogue: Catalogue | None = None) -> None:
+    def __init__(
+        self, bus: Bus, transactions: TransactionService, *, catalogue: Catalogue | None = None
+    ) -> None:
         self._bus = bus
         self._transactions = transactions
         self._catalogue = catalogue or default_catalogue()
@@ -80,7 +82,9 @@ class TriggerService:
         """Events the trigger service lost because it fell behind."""
         return self._events.dropped if self._events is not None else 0
 
-    async def register(self, data: Trigger | Mapping[str, Any], action: TriggerAction | None = None) -> Trigger:
+    async def register(
+        self, data: Trigger | Mapping[str, Any], action: TriggerAction | None = None
+    ) -> Trigger:
         """Validate and register a trigger; ``action`` replaces its transaction template."""
         trigger = self._parse(data, has_action=action is not None)
         trigger.id = trigger.id or f"trigger-{next(self._ids)}"
@@ -110,7 +114,11 @@ class TriggerService:
         """Fire every trigger matching ``event``; returns the registered transaction ids."""
         registered = []
         for trigger in list(self._triggers.values()):
-            if trigger.id in self._triggers and self._matches(trigger, event) and await self._may_fire(trigger):
+            if (
+                trigger.id in self._triggers
+                and self._matches(trigger, event)
+                and await self._may_fire(trigger)
+            ):
                 tx_id = await self._fire(trigger, event)
                 if tx_id:
                     registered.append(tx_id)
@@ -183,7 +191,7 @@ class TriggerService:
             await self._drop(trigger)
         return tx_id
 
-    async def _build(self, trigger: Trigger, event: Event) -> Transaction | Mapping[str, Any] | None:
+    async def _build(self, trigger: Trigger, event: Event) -> TriggerResult:
         action = self._actions.get(trigger.id)
         if action is not None:
             result = action(event)
@@ -209,7 +217,9 @@ class TriggerService:
         return trigger
 
     async def _publish(self, topic: str, trigger: Trigger, **extra: Any) -> None:
-        await self._bus.publish(topic, {"trigger": trigger.model_dump(mode="json"), **extra}, source="trigger")
+        await self._bus.publish(
+            topic, {"trigger": trigger.model_dump(mode="json"), **extra}, source="trigger"
+        )
 
     async def _read(self, events) -> None:
         with contextlib.suppress(SubscriptionClosed):

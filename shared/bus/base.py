@@ -79,7 +79,9 @@ class Bus(ABC):
                     f"no reply to {topic!r} within {timeout} s", topic=topic, timeout=timeout
                 ) from exc
 
-    async def reply(self, request: Event, payload: Mapping[str, Any] | None = None, *, source: str = "") -> Event:
+    async def reply(
+        self, request: Event, payload: Mapping[str, Any] | None = None, *, source: str = ""
+    ) -> Event:
         """Answer ``request`` on its reply topic."""
         if not request.reply_to:
             raise InvalidTopic(f"event {request.type!r} expects no reply", topic=request.type)

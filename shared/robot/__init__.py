@@ -5,4 +5,12 @@ from .exceptions import RobotError, TaskFailed, TaskRefused
 from .inprocess_link import InProcessLink
 from .node import RobotNode, TaskContext
 
-__all__ = ["EpochFence", "InProcessLink", "RobotError", "RobotNode", "TaskContext", "TaskFailed", "TaskRefused"]
+__all__ = [
+    "EpochFence",
+    "InProcessLink",
+    "RobotError",
+    "RobotNode",
+    "TaskContext",
+    "TaskFailed",
+    "TaskRefused",
+]
