@@ -284,13 +284,17 @@ class ResourceService:
             await self.free(holder, ids)
         return ids
 
-    async def reclaim(self, alive: Collection[str]) -> list[Lease]:
-        """Free leases whose holder is not in ``alive`` (e.g. a lost free)."""
+    async def reclaim(self, alive: Collection[str], *, scope: Collection[str] | None = None) -> list[Lease]:
+        """Free leases whose holder is not in ``alive`` (e.g. after a lost free).
+
+        With ``scope``, only holders in ``scope`` are considered, so a service
+        reclaims its own holders and leaves other programs' leases alone.
+        """
         orphans = [
             lease
             for entry in self._entries.values()
             for lease in entry.leases.values()
-            if lease.holder not in alive
+            if lease.holder not in alive and (scope is None or lease.holder in scope)
         ]
         for lease in orphans:
             self._release(self._entries[lease.resource_id], lease.holder)

@@ -35,6 +35,7 @@ class BusTaskDispatcher(TaskDispatcher):
         self.start_timeout = start_timeout
         self.cancel_timeout = cancel_timeout
         self._pending: dict[str, asyncio.Future[TaskResult]] = {}
+        self._robot_of: dict[str, str] = {}
         self._reader: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
@@ -52,6 +53,7 @@ class BusTaskDispatcher(TaskDispatcher):
     async def run(self, robot: str, task: Task, leases: Sequence[Lease], run_id: str) -> TaskResult:
         await self.start()
         future = self._pending[run_id] = asyncio.get_running_loop().create_future()
+        self._robot_of[run_id] = robot
         try:
             accepted = await self._send_start(robot, task, leases, run_id)
             if accepted is not None:
@@ -62,6 +64,14 @@ class BusTaskDispatcher(TaskDispatcher):
             raise
         finally:
             self._pending.pop(run_id, None)
+            self._robot_of.pop(run_id, None)
+
+    def robot_lost(self, robot: str) -> None:
+        for run_id, owner in list(self._robot_of.items()):
+            future = self._pending.get(run_id)
+            if owner == robot and future is not None and not future.done():
+                reason = f"robot {robot!r} went offline"
+                future.set_result(TaskResult(run_id=run_id, status=TaskStatus.FAILED, reason=reason))
 
     async def _send_start(
         self, robot: str, task: Task, leases: Sequence[Lease], run_id: str

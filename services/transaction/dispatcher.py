@@ -26,6 +26,9 @@ class TaskDispatcher(ABC):
     async def stop(self) -> None:  # noqa: B027 - optional hook
         """Release what :meth:`start` took (idempotent)."""
 
+    def robot_lost(self, robot: str) -> None:  # noqa: B027 - optional hook
+        """``robot`` went offline: its runs end now instead of awaiting a reply."""
+
     @abstractmethod
     async def run(self, robot: str, task: Task, leases: Sequence[Lease], run_id: str) -> TaskResult:
         """Run ``task`` on ``robot`` under ``leases``; cancelling cancels it on the robot."""

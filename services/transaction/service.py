@@ -218,7 +218,7 @@ class TransactionService:
             if self._cleaning:
                 return
             alive = {r.id for r in self._records.values() if not r.settled.is_set()}
-            await self._resources.reclaim(alive)
+            await self._resources.reclaim(alive, scope=self._records.keys())
             view = ResourceView.build(await self._resources.list_resources(), await self._resources.leases())
             if await self._abort_offline(view):
                 return
@@ -242,7 +242,9 @@ class TransactionService:
     async def _start(self, record: Record, plan: Plan, view: ResourceView) -> bool:
         ids, priority = plan.resource_ids, record.tx.priority
         try:
-            if plan.victims:
+            if not ids:
+                granted = []
+            elif plan.victims:
                 granted, _ = await self._resources.take(record.id, ids, priority)
             else:
                 granted = await self._resources.acquire(record.id, ids, priority)
@@ -284,6 +286,8 @@ class TransactionService:
                 if rid not in view.resources or view.resources[rid].state is not ResourceState.ONLINE
             ]
             if lost:
+                for rid in lost:
+                    self._dispatcher.robot_lost(record.robots.get(rid, ""))
                 await self._abort(record, f"resource {lost[0]!r} went offline", call="resource offline")
                 aborted = True
         return aborted
@@ -489,6 +493,7 @@ class TransactionService:
     async def _on_resource_event(self, event) -> None:
         if event.type in ("resource.offline", "resource.removed"):
             rid = event.payload["resource"]["id"]
+            self._dispatcher.robot_lost(event.payload["resource"]["robot"])
             for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
                 if rid in record.leases:
                     await self._abort(record, f"resource {rid!r} went offline", call="resource offline")

@@ -61,6 +61,7 @@ class InProcessLink:
         self._running: dict[str, tuple[asyncio.Task[None], list[Lease]]] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self.refused = 0
+        self._silent = False
 
     @property
     def robot(self) -> str:
@@ -84,7 +85,18 @@ class InProcessLink:
         await self.publish_pose()
 
     async def stop(self, *, unregister: bool = False) -> None:
-        """Stop serving (idempotent); heartbeats stop, so resources go offline."""
+        """Stop serving (idempotent); running tasks report CANCELLED, heartbeats stop."""
+        await self._shutdown()
+        if unregister:
+            with contextlib.suppress(Exception):
+                await self._resources.unregister_robot(self.robot)
+
+    async def crash(self) -> None:
+        """Die like a node whose process is killed: no results, no heartbeats, nothing more."""
+        self._silent = True
+        await self._shutdown()
+
+    async def _shutdown(self) -> None:
         for task, _ in list(self._running.values()):
             task.cancel()
         for task in self._tasks:
@@ -93,9 +105,6 @@ class InProcessLink:
             with contextlib.suppress(asyncio.CancelledError):
                 await task
         self._tasks = []
-        if unregister:
-            with contextlib.suppress(Exception):
-                await self._resources.unregister_robot(self.robot)
 
     async def publish(self, topic: str, payload: Mapping[str, Any]) -> None:
         """Publish an event on behalf of the robot."""
@@ -163,6 +172,8 @@ class InProcessLink:
             status, reason = TaskStatus.FAILED, f"node error: {exc}"
         finally:
             self._running.pop(run_id, None)
+        if self._silent:
+            return
         await self._bus.publish(
             f"robot.{self.robot}.task.result",
             {"run_id": run_id, "status": status.value, "reason": reason, "output": output},
