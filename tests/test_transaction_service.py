@@ -6,7 +6,6 @@ import asyncio
 
 import pytest
 from conftest import eventually
-
 from txrobot.services.exceptions import (
     DuplicateId,
     EmptyTransaction,
@@ -151,9 +150,9 @@ async def test_remove_only_queued_and_abort_only_running(plane, add_loomo):
     running = await plane.transactions.register(tx([long_drive()], priority=10))
     queued = await plane.transactions.register(tx([drive()], priority=1))
     await eventually(lambda: plane.transactions.queued_count() == 1)
-    with pytest.raises(InvalidTransition, match="remove: transaction .* is running"):
+    with pytest.raises(InvalidTransition, match=r"remove: transaction .* is running"):
         await plane.transactions.remove(running.id)
-    with pytest.raises(InvalidTransition, match="abort: transaction .* is queued"):
+    with pytest.raises(InvalidTransition, match=r"abort: transaction .* is queued"):
         await plane.transactions.abort(queued.id)
     removed = await plane.transactions.remove(queued.id)
     assert removed.state is REMOVED
