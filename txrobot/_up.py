@@ -35,15 +35,21 @@ async def run_up(args: argparse.Namespace) -> int:
         print(f"txrobot up: control plane running with {robots}; Ctrl-C stops it", flush=True)
         printer = asyncio.create_task(_print(events))
         try:
-            if args.duration is None:
-                await asyncio.Event().wait()
-            await asyncio.sleep(args.duration)
+            await _wait(args.duration)
+        except asyncio.CancelledError:
+            print("txrobot up: shutting down", flush=True)
         finally:
             printer.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await printer
     print("txrobot up: stopped cleanly", flush=True)
     return 0
+
+
+async def _wait(duration: float | None) -> None:
+    if duration is None:
+        await asyncio.Event().wait()
+    await asyncio.sleep(duration)
 
 
 async def _print(events) -> None:

@@ -1,0 +1,75 @@
+"""The txrobot command line, run as a real process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+TXROBOT = [sys.executable, "-m", "txrobot.cli"]
+
+
+def run(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*TXROBOT, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_demo_runs_figure_3_6_and_reports_success():
+    result = run("demo")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "figure 3.6: all steps happened" in result.stdout
+    assert "taken over by" in result.stdout
+
+
+def test_up_runs_for_a_duration_and_stops_cleanly():
+    result = run("up", "--duration", "0.5", "--figure-3-6", "--time-scale", "0.01")
+    assert result.returncode == 0, result.stderr
+    assert "control plane running with loomo-1, loomo-2" in result.stdout
+    assert "transaction.running" in result.stdout
+    assert result.stdout.rstrip().endswith("stopped cleanly")
+
+
+def test_up_shuts_down_cleanly_on_ctrl_c():
+    process = subprocess.Popen(
+        [*TXROBOT, "up", "--events", "robot.registered"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        line = ""
+        while "Ctrl-C" not in line and time.monotonic() < deadline:
+            line = process.stdout.readline()
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, err
+    assert "stopped cleanly" in out
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        pytest.param(["up", "--robots", "0"], id="zero-robots"),
+        pytest.param(["up", "--time-scale", "-1"], id="negative-scale"),
+        pytest.param(["bogus"], id="unknown-command"),
+        pytest.param([], id="no-command"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_message(args):
+    result = run(*args)
+    assert result.returncode == 2
+    assert "error:" in result.stderr
+
+
+def test_console_script_is_installed():
+    script = os.path.join(os.path.dirname(sys.executable), "txrobot")
+    result = subprocess.run([script, "--version"], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 0 and result.stdout.startswith("txrobot ")

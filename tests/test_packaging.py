@@ -1,0 +1,28 @@
+"""Every package folder is part of the distribution, and the IDL ships with it."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_every_package_folder_is_listed_in_pyproject():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    mapping = {folder: name for name, folder in config["package-dir"].items()}
+    listed = set(config["packages"])
+    found = set()
+    for init in ROOT.glob("*/**/__init__.py"):
+        folder = init.parent.relative_to(ROOT)
+        top = folder.parts[0]
+        if top in ("tests", "benchmarks", ".venv") or top.startswith("."):
+            continue
+        prefix = mapping.get(top, top)
+        found.add(".".join([prefix, *folder.parts[1:]]))
+    assert found <= listed, f"missing from pyproject packages: {sorted(found - listed)}"
+
+
+def test_the_idl_is_package_data():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert "*.thrift" in config["package-data"]["txrobot.idl"]
