@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import asyncio
 
-from conftest import eventually
+from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.shared.models import TransactionState
 
-from txrobot.examples import figure_3_6_triggers, patrol_transaction
+from conftest import eventually
 
 
 async def test_figure_3_6_patrol_greet_fall_help_then_patrol_resumes(plane, add_loomo):

@@ -6,6 +6,7 @@ import enum
 
 import pytest
 from thriftpy2.thrift import TType
+
 from txrobot.idl import txrobot_thrift
 from txrobot.shared import models
 from txrobot.shared._derive import JSON_SUFFIX

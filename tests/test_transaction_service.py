@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from conftest import eventually
+
 from txrobot.services.exceptions import (
     DuplicateId,
     EmptyTransaction,
@@ -16,6 +16,8 @@ from txrobot.services.exceptions import (
     UnknownTransaction,
 )
 from txrobot.shared.models import TransactionState
+
+from conftest import eventually
 
 QUEUED, RUNNING, FINISHED, ABORTED, REMOVED = (
     TransactionState.QUEUED,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from conftest import eventually
 
 from txrobot.services.exceptions import (
     DuplicateId,
@@ -16,6 +15,8 @@ from txrobot.services.exceptions import (
     UnknownTrigger,
 )
 from txrobot.shared.models import TransactionState, TriggerMode
+
+from conftest import eventually
 
 
 def wait_tx(seconds: float = 0.0, **extra):
