@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
+
 from txrobot.services.exceptions import DuplicateId, InvalidArgument, InvalidParameterValue, UnknownParameter
 from txrobot.shared.bus import Bus
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import ValidationError
+
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
     DuplicateId,

@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from pydantic import ValidationError
+
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
     EmptyTransaction,

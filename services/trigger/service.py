@@ -18,6 +18,7 @@ from collections.abc import Awaitable, Callable, Mapping
 from typing import Any
 
 from pydantic import ValidationError
+
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
     DuplicateId,
