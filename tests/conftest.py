@@ -7,12 +7,12 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
 import pytest
+
 from txrobot.services.resource import ResourceConfig
 from txrobot.services.transaction import TransactionConfig
 from txrobot.shared.robot import InProcessLink
-from txrobot.twin import FakeLoomo
-
 from txrobot.system import ControlPlane, ControlPlaneConfig
+from txrobot.twin import FakeLoomo
 
 #: Simulated task time factor: a 7 m drive takes 70 ms.
 TIME_SCALE = 0.01
@@ -41,9 +41,8 @@ def add_loomo(plane: ControlPlane) -> AddLoomo:
     """``await add_loomo("loomo-1", x_cm=..., y_cm=...)`` connects a FakeLoomo."""
 
     async def add(robot_id: str, **kwargs: Any) -> InProcessLink:
-        locations = await plane.locations()
         kwargs.setdefault("time_scale", TIME_SCALE)
-        return await plane.add_robot(FakeLoomo(robot_id, locations=lambda: locations, **kwargs))
+        return await plane.add_robot(FakeLoomo(robot_id, locations=lambda: plane.world.locations, **kwargs))
 
     return add
 

@@ -333,3 +333,24 @@ async def test_stop_aborts_running_transactions_and_frees_leases(plane, add_loom
     done = await plane.transactions.get(running.id)
     assert done.state is ABORTED and "stopped" in done.reason
     assert await plane.resources.leases() == []
+
+
+async def test_distance_attribute_sends_the_closer_robot(plane, add_loomo):
+    await add_loomo("loomo-1", x_cm=100.0, y_cm=100.0)
+    near = await add_loomo("loomo-2", x_cm=700.0, y_cm=300.0)
+    await eventually(lambda: len(plane.world.poses) == 2)
+    registered = await plane.transactions.register(tx([drive("kitchen")], attributes={"distance": ""}))
+    await plane.transactions.wait(registered.id, timeout=3)
+    assert near.node.log == [("LoomoDrive", {"location": "kitchen"})]
+
+
+async def test_distance_follows_a_moved_location(plane, add_loomo):
+    far = await add_loomo("loomo-1", x_cm=100.0, y_cm=100.0)
+    await add_loomo("loomo-2", x_cm=700.0, y_cm=300.0)
+    locations = await plane.parameters.get("map.locations")
+    locations["kitchen"] = {"x_cm": 120.0, "y_cm": 90.0}
+    await plane.parameters.set("map.locations", locations)
+    await eventually(lambda: plane.world.location("kitchen") == (120.0, 90.0) and len(plane.world.poses) == 2)
+    registered = await plane.transactions.register(tx([drive("kitchen")], attributes={"distance": ""}))
+    await plane.transactions.wait(registered.id, timeout=3)
+    assert far.node.log == [("LoomoDrive", {"location": "kitchen"})]

@@ -41,8 +41,9 @@ async def run_figure_3_6(time_scale: float = 0.02, out: Callable[[str], None] = 
     """Run figure 3.6 on one simulated Loomo; True if every step happened."""
     async with ControlPlane() as plane:
         events = plane.bus.subscribe("**", maxsize=100_000)
-        locations = await plane.locations()
-        loomo = FakeLoomo("loomo-1", x_cm=500, y_cm=500, locations=lambda: locations, time_scale=time_scale)
+        loomo = FakeLoomo(
+            "loomo-1", x_cm=500, y_cm=500, locations=lambda: plane.world.locations, time_scale=time_scale
+        )
         link = await plane.add_robot(loomo)
         for trigger in figure_3_6_triggers():
             await plane.triggers.register(trigger)

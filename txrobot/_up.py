@@ -20,11 +20,14 @@ async def run_up(args: argparse.Namespace) -> int:
     """Run until cancelled (Ctrl-C) or ``args.duration`` has passed."""
     async with ControlPlane() as plane:
         events = plane.bus.subscribe(args.events, maxsize=10_000)
-        locations = await plane.locations()
         for index in range(args.robots):
             x, y = _START_POSITIONS[index % len(_START_POSITIONS)]
             node = FakeLoomo(
-                f"loomo-{index + 1}", x_cm=x, y_cm=y, locations=lambda: locations, time_scale=args.time_scale
+                f"loomo-{index + 1}",
+                x_cm=x,
+                y_cm=y,
+                locations=lambda: plane.world.locations,
+                time_scale=args.time_scale,
             )
             await plane.add_robot(node)
         if args.figure_3_6:

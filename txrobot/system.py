@@ -9,14 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from txrobot.services.parameters import ParameterService, default_parameters
+from txrobot.services.parameters import DEFAULT_LOCATIONS, ParameterService, default_parameters
 from txrobot.services.resource import ResourceConfig, ResourceService
-from txrobot.services.transaction import TransactionConfig, TransactionService
+from txrobot.services.transaction import StraightLineDistance, TransactionConfig, TransactionService
 from txrobot.services.trigger import TriggerService
 from txrobot.shared.bus import Bus, InProcessBus
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.robot import InProcessLink, RobotNode
+from txrobot.shared.world import WorldView
 
 __all__ = ["ControlPlane", "ControlPlaneConfig"]
 
@@ -52,12 +53,14 @@ class ControlPlane:
         self.resources = ResourceService(
             self.bus, catalogue=self.catalogue, clock=self.clock, config=self.config.resource
         )
+        self.world = WorldView(self.bus, DEFAULT_LOCATIONS)
         self.transactions = TransactionService(
             self.bus,
             self.resources,
             catalogue=self.catalogue,
             clock=self.clock,
             config=self.config.transaction,
+            weights={StraightLineDistance.name: StraightLineDistance(self.world)},
         )
         self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
         self.links: list[InProcessLink] = []
@@ -65,6 +68,7 @@ class ControlPlane:
     async def start(self) -> None:
         """Start every service."""
         await self.parameters.set("heartbeat.timeout", self.config.resource.heartbeat_timeout)
+        await self.world.start()
         await self.resources.start(parameters=self.bus)
         await self.transactions.start()
         await self.triggers.start()
@@ -90,6 +94,7 @@ class ControlPlane:
             await link.stop()
         self.links.clear()
         await self.resources.stop()
+        await self.world.stop()
         await self.bus.close()
 
     async def __aenter__(self) -> ControlPlane:
@@ -98,7 +103,3 @@ class ControlPlane:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
-
-    async def locations(self) -> dict[str, dict[str, float]]:
-        """The named locations of the map, from the parameter server."""
-        return (await self.parameters.list())["map.locations"]

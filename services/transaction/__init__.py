@@ -3,12 +3,13 @@
 from .bus_dispatcher import BusTaskDispatcher
 from .dispatcher import TaskDispatcher
 from .service import TransactionConfig, TransactionService
-from .weights import AttributeWeight, PreferRobot, default_weights
+from .weights import AttributeWeight, PreferRobot, StraightLineDistance, default_weights
 
 __all__ = [
     "AttributeWeight",
     "BusTaskDispatcher",
     "PreferRobot",
+    "StraightLineDistance",
     "TaskDispatcher",
     "TransactionConfig",
     "TransactionService",
