@@ -203,6 +203,16 @@ class ResourceService:
         ids = self._robot_ids(robot) if robot is not None else list(self._entries)
         return [self._entries[rid].resource.model_copy(deep=True) for rid in ids]
 
+    async def snapshot(self) -> tuple[list[Resource], list[Lease]]:
+        """Every resource and lease as shallow copies: a cheap read for schedulers.
+
+        The copies' list fields are shared with the service; treat them as
+        read-only (assign new lists instead of changing them in place).
+        """
+        resources = [entry.resource.model_copy() for entry in self._entries.values()]
+        leases = [lease.model_copy() for entry in self._entries.values() for lease in entry.leases.values()]
+        return resources, leases
+
     async def get(self, resource_id: str) -> Resource:
         """One resource, as a copy."""
         return self._entry(resource_id).resource.model_copy(deep=True)

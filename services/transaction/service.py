@@ -219,16 +219,14 @@ class TransactionService:
                 return
             alive = {r.id for r in self._records.values() if not r.settled.is_set()}
             await self._resources.reclaim(alive, scope=self._records.keys())
-            view = ResourceView.build(await self._resources.list_resources(), await self._resources.leases())
+            view = ResourceView.build(*await self._resources.snapshot())
             if await self._abort_offline(view):
                 return
             failed: set[tuple] = set()
             for record in list(self._queue):
                 if record.signature in failed or record.state is not TransactionState.QUEUED:
                     continue
-                plan = self._planner.plan(
-                    view, record.needs, record.tx.priority, record.id, self._weigher(record)
-                )
+                plan = self._planner.plan(view, record.needs, record.tx.priority, self._weigher(record))
                 if plan is None:
                     failed.add(record.signature)
                     continue

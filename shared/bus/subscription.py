@@ -89,15 +89,23 @@ class Subscription:
 
     async def get(self, timeout: float | None = None) -> Any:
         """The next event; waits at most ``timeout`` seconds (``TimeoutError``)."""
-        async with asyncio.timeout(timeout):
-            while not self._queue:
-                self._raise_if_closed()
-                self._waiter = asyncio.get_running_loop().create_future()
-                try:
-                    await self._waiter
-                finally:
-                    self._waiter = None
+        if self._queue:  # the common case under load: no waiting, no timeout scope
+            return self._queue.popleft()
+        if timeout is None:
+            await self._wait_for_event()
+        else:
+            async with asyncio.timeout(timeout):
+                await self._wait_for_event()
         return self._queue.popleft()
+
+    async def _wait_for_event(self) -> None:
+        while not self._queue:
+            self._raise_if_closed()
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
 
     def close(self) -> None:
         """Stop delivery and leave the bus (idempotent)."""
