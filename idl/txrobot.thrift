@@ -158,3 +158,62 @@ struct TaskResult {
   /* JSON object with task-specific results (e.g. the user's response). */
   4: string output_json = "{}",
 }
+
+/* ------------------------------------------------------------------------
+ * The robot-node protocol (docs/robot-protocol.md).
+ *
+ * A robot node is a Thrift server of RobotNode (it receives commands) and a
+ * client of RobotGateway (it registers, beats and reports). Both use the
+ * binary protocol over buffered TCP transport.
+ * ---------------------------------------------------------------------- */
+
+/* Why a gateway call was refused; nothing was changed. */
+exception ProtocolError {
+  /* e.g. InvalidArgument, UnknownRobot, UnknownResourceKind */
+  1: string kind,
+  2: string message,
+}
+
+/* A node's answer to startTask. */
+struct StartReply {
+  1: required bool accepted,
+  2: string reason = "",
+}
+
+/* Calls a robot node makes on the gateway. */
+service RobotGateway {
+  /* Register (or re-register) `robot` with its resources; the node's own
+   * RobotNode server listens at callback_host:callback_port. Returns the
+   * resources as registered, with their current epochs. Counts as a heartbeat. */
+  list<Resource> registerRobot(1: string robot, 2: list<Resource> resources,
+                               3: string callback_host, 4: i32 callback_port)
+    throws (1: ProtocolError error),
+  /* Keep the robot's resources online; send more often than the heartbeat
+   * timeout (the parameter heartbeat.timeout, 3 s by default). */
+  void heartbeat(1: string robot) throws (1: ProtocolError error),
+  void unregisterRobot(1: string robot) throws (1: ProtocolError error),
+  /* Progress of a running task: fraction in [0, 1]. */
+  void reportProgress(1: string robot, 2: string run_id, 3: double fraction, 4: string message)
+    throws (1: ProtocolError error),
+  /* The outcome of a task started with startTask (exactly once per run). */
+  void reportResult(1: string robot, 2: TaskResult result) throws (1: ProtocolError error),
+  /* A sensor event, e.g. type "PersonDetected"; published on the bus. */
+  void publishEvent(1: string robot, 2: Event event) throws (1: ProtocolError error),
+  void publishPose(1: RobotPose pose) throws (1: ProtocolError error),
+}
+
+/* Calls the gateway makes on a robot node. */
+service RobotNode {
+  /* Start `task` under `leases`. Refuse (accepted = false) a lease whose
+   * epoch is older than the newest seen for that resource, a resource that
+   * is not this robot's, or a task the robot cannot run. Returns at once;
+   * the outcome follows with RobotGateway.reportResult. */
+  StartReply startTask(1: string run_id, 2: Task task, 3: list<Lease> leases),
+  /* Stop a running task; it reports status CANCELLED. Unknown runs are ignored. */
+  void cancelTask(1: string run_id),
+  /* A new lease of one of this robot's resources: raise the fence to its
+   * epoch and cancel running tasks that hold an older lease of it. */
+  void leaseChanged(1: Lease lease),
+  /* Liveness check; returns the robot id. */
+  string ping(),
+}
