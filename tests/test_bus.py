@@ -169,3 +169,26 @@ async def test_closed_bus_refuses_publish_and_subscribe():
 async def test_payload_must_be_a_mapping():
     with pytest.raises(TypeError, match="mapping"):
         await InProcessBus().publish("t", ["not", "a", "dict"])  # type: ignore[arg-type]
+
+
+async def test_a_subscription_with_several_patterns_gets_each_event_once():
+    bus = InProcessBus()
+    sub = bus.subscribe(["a.*", "a.b", "c"])
+    for topic in ("a.b", "c", "d", "a.x"):
+        await bus.publish(topic, {})
+    assert [sub.get_nowait().type for _ in range(sub.qsize())] == ["a.b", "c", "a.x"]
+
+
+async def test_patterns_can_change_and_queued_events_stay():
+    bus = InProcessBus()
+    sub = bus.subscribe("a")
+    await bus.publish("a", {})
+    sub.set_patterns(("b",))
+    await bus.publish("a", {})
+    await bus.publish("b", {})
+    assert [sub.get_nowait().type for _ in range(sub.qsize())] == ["a", "b"]
+    with pytest.raises(InvalidTopic):
+        sub.set_patterns(("bad..pattern",))
+    assert sub.patterns == ("b",)
+    sub.close()
+    assert bus.subscription_count == 0

@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import uuid
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from txrobot.shared.models import Event
@@ -42,13 +42,15 @@ class Bus(ABC):
     @abstractmethod
     def subscribe(
         self,
-        pattern: str,
+        pattern: str | Sequence[str],
         *,
         maxsize: int = DEFAULT_QUEUE_SIZE,
         overflow: Overflow = Overflow.DROP_OLDEST,
         owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
     ) -> Subscription:
-        """A new subscription to ``pattern`` (wildcards ``*`` and ``**``).
+        """A new subscription to ``pattern`` (or several; wildcards ``*`` and ``**``).
+
+        An event matching several of its patterns is delivered once.
 
         It is closed when ``owner`` finishes or is cancelled; ``owner``
         defaults to the calling task, and ``None`` ties it to no task.

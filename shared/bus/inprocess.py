@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from txrobot.shared.clock import Clock, MonotonicClock
@@ -12,7 +12,7 @@ from txrobot.shared.models import Event
 
 from ._topics import is_wildcard, matches, validate_pattern, validate_topic
 from .base import _OWNER_DEFAULT, DEFAULT_QUEUE_SIZE, Bus
-from .exceptions import BusClosed
+from .exceptions import BusClosed, InvalidTopic
 from .subscription import Overflow, Subscription
 
 __all__ = ["InProcessBus"]
@@ -37,7 +37,8 @@ class InProcessBus(Bus):
     @property
     def subscription_count(self) -> int:
         """Open subscriptions."""
-        return len(self._wildcard) + sum(len(s) for s in self._exact.values())
+        exact = {s for subscribers in self._exact.values() for s in subscribers}
+        return len(self._wildcard) + len(exact)
 
     async def publish(
         self,
@@ -68,51 +69,72 @@ class InProcessBus(Bus):
 
     def subscribe(
         self,
-        pattern: str,
+        pattern: str | Sequence[str],
         *,
         maxsize: int = DEFAULT_QUEUE_SIZE,
         overflow: Overflow = Overflow.DROP_OLDEST,
         owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
     ) -> Subscription:
         if self._closed:
-            raise BusClosed("the bus is closed", topic=pattern)
-        validate_pattern(pattern)
-        subscription = Subscription(pattern, maxsize=maxsize, overflow=overflow, on_close=self._remove)
-        if is_wildcard(pattern):
-            self._wildcard.add(subscription)
-        else:
-            self._exact.setdefault(pattern, set()).add(subscription)
-        self._routes.clear()
+            raise BusClosed("the bus is closed", topic=str(pattern))
+        patterns = _patterns(pattern)
+        subscription = Subscription(
+            patterns, maxsize=maxsize, overflow=overflow, on_close=self._remove, on_change=self._repattern
+        )
+        self._index(subscription)
         if owner is _OWNER_DEFAULT:
             owner = _current_task()
         if owner is not None:
             owner.add_done_callback(lambda _task: subscription.close())
         return subscription
 
+    def _index(self, subscription: Subscription) -> None:
+        if any(is_wildcard(p) for p in subscription.patterns):
+            self._wildcard.add(subscription)
+        else:
+            for p in subscription.patterns:
+                self._exact.setdefault(p, set()).add(subscription)
+        self._routes.clear()
+
+    def _repattern(self, subscription: Subscription, patterns: Sequence[str]) -> None:
+        checked = _patterns(patterns)
+        if subscription.closed:
+            return
+        self._remove(subscription)
+        subscription.patterns = checked
+        self._index(subscription)
+
     async def close(self) -> None:
         self._closed = True
-        for subscription in [*self._wildcard, *itertools.chain.from_iterable(self._exact.values())]:
+        for subscription in {*self._wildcard, *itertools.chain.from_iterable(self._exact.values())}:
             subscription.close()
 
     def _route(self, topic: str) -> tuple[Subscription, ...]:
-        route = tuple(
-            [*self._exact.get(topic, ()), *(s for s in self._wildcard if matches(s.pattern, topic))]
-        )
+        wild = (s for s in self._wildcard if any(matches(p, topic) for p in s.patterns))
+        route = tuple(dict.fromkeys([*self._exact.get(topic, ()), *wild]))
         if len(self._routes) > 10_000:  # bound the cache against unbounded topic spaces
             self._routes.clear()
         self._routes[topic] = route
         return route
 
     def _remove(self, subscription: Subscription) -> None:
-        if subscription in self._wildcard:
-            self._wildcard.discard(subscription)
-        else:
-            subscribers = self._exact.get(subscription.pattern)
+        self._wildcard.discard(subscription)
+        for p in subscription.patterns:
+            subscribers = self._exact.get(p)
             if subscribers is not None:
                 subscribers.discard(subscription)
                 if not subscribers:
-                    del self._exact[subscription.pattern]
+                    del self._exact[p]
         self._routes.clear()
+
+
+def _patterns(pattern: str | Sequence[str]) -> tuple[str, ...]:
+    patterns = (pattern,) if isinstance(pattern, str) else tuple(pattern)
+    if not patterns:
+        raise InvalidTopic("a subscription needs at least one pattern", topic="")
+    for p in patterns:
+        validate_pattern(p)
+    return tuple(dict.fromkeys(patterns))
 
 
 def _current_task() -> asyncio.Task[Any] | None:

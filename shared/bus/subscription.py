@@ -31,7 +31,7 @@ class Overflow(enum.Enum):
 
 
 class Subscription:
-    """Events matching ``pattern``, in publication order.
+    """Events matching any of its patterns, in publication order, each once.
 
     Use it as an async iterator (ends when closed) or call :meth:`get`.
     Closing is idempotent; a closed subscription is removed from its bus.
@@ -39,15 +39,17 @@ class Subscription:
 
     def __init__(
         self,
-        pattern: str,
+        patterns: tuple[str, ...],
         *,
         maxsize: int,
         overflow: Overflow,
         on_close: Callable[[Subscription], None],
+        on_change: Callable[[Subscription, tuple[str, ...]], None] | None = None,
     ) -> None:
         if maxsize < 1:
             raise ValueError(f"maxsize must be at least 1, got {maxsize}")
-        self.pattern = pattern
+        self.patterns = patterns
+        self._on_change = on_change
         self.maxsize = maxsize
         self.overflow = overflow
         self.dropped = 0
@@ -56,6 +58,17 @@ class Subscription:
         self._closed = False
         self._overflowed = False
         self._on_close = on_close
+
+    @property
+    def pattern(self) -> str:
+        """The patterns, comma-separated (for messages)."""
+        return ",".join(self.patterns)
+
+    def set_patterns(self, patterns: tuple[str, ...]) -> None:
+        """Replace the patterns; queued events stay, later ones follow the new patterns."""
+        if self._on_change is None:
+            raise TypeError("this subscription's patterns are fixed")
+        self._on_change(self, patterns)
 
     @property
     def closed(self) -> bool:
