@@ -150,6 +150,15 @@ struct RobotPose {
   5: double timestamp = 0.0,
 }
 
+/* A robot as the API shows it: its resources and last pose. */
+struct Robot {
+  1: required string id,
+  /* True while every resource of the robot is online. */
+  2: bool online = false,
+  3: list<Resource> resources = [],
+  4: optional RobotPose pose,
+}
+
 /* A task's outcome as reported by the robot node. */
 struct TaskResult {
   1: required string run_id,

@@ -18,7 +18,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, create_model
 from thriftpy2.thrift import TType
 
-__all__ = ["JSON_SUFFIX", "derive_enum", "derive_model", "model_to_thrift", "thrift_to_model"]
+__all__ = ["JSON_SUFFIX", "derive_enum", "derive_model", "input_model", "model_to_thrift", "thrift_to_model"]
 
 JSON_SUFFIX = "_json"
 
@@ -103,6 +103,26 @@ def derive_model(struct: type) -> type[BaseModel]:
     _models[struct] = model
     _thrift_of[model] = struct
     return model
+
+
+def input_model(
+    model: type[BaseModel],
+    exclude: tuple[str, ...],
+    *,
+    name: str,
+    examples: list[dict[str, Any]] | None = None,
+) -> type[BaseModel]:
+    """``model`` without the fields a server sets (e.g. ``state``), for request bodies."""
+    unknown = set(exclude) - set(model.model_fields)
+    if unknown:
+        raise ValueError(f"{model.__name__} has no fields {sorted(unknown)}")
+    fields = {
+        field: (info.annotation, info) for field, info in model.model_fields.items() if field not in exclude
+    }
+    config = ConfigDict(extra="forbid", json_schema_extra={"examples": examples} if examples else None)
+    derived = create_model(name, __config__=config, **fields)
+    derived.__doc__ = f"{model.__name__} as a client sends it (derived from the IDL; server fields left out)."
+    return derived
 
 
 def model_to_thrift(model: BaseModel) -> Any:

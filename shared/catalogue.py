@@ -18,6 +18,7 @@ from txrobot.shared.models import Sharing
 
 __all__ = [
     "EMERGENCY_STOP",
+    "SYSTEM_TOPIC_PREFIXES",
     "INTERNAL_TASKS",
     "SYSTEM_EVENT_TYPES",
     "Catalogue",
@@ -62,6 +63,19 @@ SYSTEM_EVENT_TYPES = (
 )
 
 
+#: Topic prefixes that belong to the services: clients and robots may not publish on them.
+SYSTEM_TOPIC_PREFIXES = (
+    "resource.",
+    "transaction.",
+    "task.",
+    "trigger.",
+    "parameter.",
+    "robot.",
+    "lease.",
+    "_reply.",
+)
+
+
 @dataclass(frozen=True)
 class TaskKind:
     """A task the system can run."""
@@ -103,6 +117,10 @@ class Catalogue:
         """Declare an event type (a concrete topic)."""
         validate_pattern(event_type)
         self.event_types.add(event_type)
+
+    def is_publishable(self, event_type: str) -> bool:
+        """Whether clients and robots may publish ``event_type`` (a known, non-system type)."""
+        return event_type in self.event_types and not event_type.startswith(SYSTEM_TOPIC_PREFIXES)
 
     def knows_event_pattern(self, pattern: str) -> bool:
         """Whether ``pattern`` matches at least one known event type."""

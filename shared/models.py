@@ -16,6 +16,7 @@ __all__ = [
     "Event",
     "Lease",
     "Resource",
+    "Robot",
     "ResourceState",
     "RobotPose",
     "Sharing",
@@ -45,3 +46,4 @@ Trigger = derive_model(_t.Trigger)
 Event = derive_model(_t.Event)
 RobotPose = derive_model(_t.RobotPose)
 TaskResult = derive_model(_t.TaskResult)
+Robot = derive_model(_t.Robot)

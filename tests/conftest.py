@@ -8,9 +8,11 @@ from typing import Any
 
 import pytest
 
+from txrobot.services.gateway import Gateway, GatewayConfig
 from txrobot.services.resource import ResourceConfig
 from txrobot.services.transaction import TransactionConfig
 from txrobot.shared.robot import InProcessLink
+from txrobot.shared.robot.thrift_link import ThriftLink
 from txrobot.system import ControlPlane, ControlPlaneConfig
 from txrobot.twin import FakeLoomo
 
@@ -45,6 +47,38 @@ def add_loomo(plane: ControlPlane) -> AddLoomo:
         return await plane.add_robot(FakeLoomo(robot_id, locations=lambda: plane.world.locations, **kwargs))
 
     return add
+
+
+TOKEN = "test-token"
+AddThriftLoomo = Callable[..., Awaitable[ThriftLink]]
+
+
+@pytest.fixture
+async def gateway(plane: ControlPlane, tmp_path) -> AsyncIterator[Gateway]:
+    """The real gateway (uvicorn + Thrift bridge) on free loopback ports, token ``TOKEN``."""
+    config = GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=tmp_path)
+    async with Gateway(plane, config) as server:
+        yield server
+
+
+@pytest.fixture
+async def thrift_loomo(
+    plane: ControlPlane, gateway: Gateway
+) -> AsyncIterator[Callable[..., Awaitable[ThriftLink]]]:
+    """``await thrift_loomo("loomo-1", ...)`` connects a FakeLoomo node over Thrift."""
+    links: list[ThriftLink] = []
+
+    async def add(robot_id: str, **kwargs: Any) -> ThriftLink:
+        kwargs.setdefault("time_scale", TIME_SCALE)
+        node = FakeLoomo(robot_id, locations=lambda: plane.world.locations, **kwargs)
+        link = ThriftLink(node, "127.0.0.1", gateway.bridge.port, heartbeat_interval=0.05)
+        await link.start()
+        links.append(link)
+        return link
+
+    yield add
+    for link in links:
+        await link.stop()
 
 
 async def eventually(predicate: Callable[[], Any], timeout: float = 3.0, interval: float = 0.01) -> Any:

@@ -6,15 +6,18 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
 
 TXROBOT = [sys.executable, "-m", "txrobot.cli"]
+#: Keep generated tokens out of the checkout.
+ENV = {**os.environ, "TXROBOT_STATE_DIR": tempfile.mkdtemp(prefix="txrobot-cli-")}
 
 
 def run(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*TXROBOT, *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([*TXROBOT, *args], capture_output=True, text=True, timeout=timeout, env=ENV)
 
 
 def test_demo_runs_figure_3_6_and_reports_success():
@@ -25,9 +28,23 @@ def test_demo_runs_figure_3_6_and_reports_success():
 
 
 def test_up_runs_for_a_duration_and_stops_cleanly():
-    result = run("up", "--duration", "0.5", "--figure-3-6", "--time-scale", "0.01")
+    result = run(
+        "up",
+        "--duration",
+        "1",
+        "--figure-3-6",
+        "--time-scale",
+        "0.01",
+        "--events",
+        "**",
+        "--port",
+        "0",
+        "--robot-port",
+        "0",
+    )
     assert result.returncode == 0, result.stderr
-    assert "control plane running with loomo-1, loomo-2" in result.stdout
+    assert "simulated robots: loomo-1, loomo-2" in result.stdout
+    assert "API at http://127.0.0.1:" in result.stdout
     assert "transaction.running" in result.stdout
     assert result.stdout.rstrip().endswith("stopped cleanly")
 
@@ -57,7 +74,8 @@ def test_up_shuts_down_cleanly_on_ctrl_c():
 @pytest.mark.parametrize(
     "args",
     [
-        pytest.param(["up", "--robots", "0"], id="zero-robots"),
+        pytest.param(["up", "--robots", "-1"], id="negative-robots"),
+        pytest.param(["node", "--time-scale", "0"], id="node-zero-scale"),
         pytest.param(["up", "--time-scale", "-1"], id="negative-scale"),
         pytest.param(["bogus"], id="unknown-command"),
         pytest.param([], id="no-command"),

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -20,21 +21,54 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"txrobot {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log at debug level")
     commands = parser.add_subparsers(dest="command", required=True)
-    up = commands.add_parser("up", help="start the control plane with simulated Loomos")
-    up.add_argument("--robots", type=_positive_int, default=2, help="simulated Loomos (default 2)")
+    up = commands.add_parser("up", help="start the gateway, the services and simulated Loomos")
+    up.add_argument("--robots", type=_count, default=2, help="simulated Loomos (default 2; 0 for none)")
     up.add_argument("--time-scale", type=_positive_float, default=1.0, help="simulated task time factor")
     up.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds")
     up.add_argument("--figure-3-6", action="store_true", help="load the thesis' figure 3.6 behaviours")
-    up.add_argument("--events", default="**", help="topic pattern of the events to print (default all)")
+    up.add_argument("--events", default="", help="print events matching this topic pattern (e.g. '**')")
+    up.add_argument("--host", default=_env("TXROBOT_HOST", "127.0.0.1"), help="API bind address")
+    up.add_argument("--port", type=int, default=int(_env("TXROBOT_PORT", "8765")), help="API port (0: any)")
+    up.add_argument(
+        "--robot-host", default=_env("TXROBOT_ROBOT_HOST", "127.0.0.1"), help="Thrift bind address"
+    )
+    up.add_argument(
+        "--robot-port", type=int, default=int(_env("TXROBOT_ROBOT_PORT", "9090")), help="Thrift port"
+    )
+    node = commands.add_parser("node", help="run one simulated Loomo robot node (Thrift)")
+    node.add_argument("--robot", default=_env("TXROBOT_ROBOT", "loomo-1"), help="robot id")
+    node.add_argument(
+        "--gateway", default=_env("TXROBOT_GATEWAY", "127.0.0.1:9090"), help="gateway HOST:PORT"
+    )
+    node.add_argument(
+        "--listen", default=_env("TXROBOT_LISTEN", "127.0.0.1:0"), help="command server HOST:PORT"
+    )
+    node.add_argument(
+        "--advertise", default=os.environ.get("TXROBOT_ADVERTISE"), help="host the gateway calls back"
+    )
+    node.add_argument(
+        "--api", default=os.environ.get("TXROBOT_API"), help="API URL to read named locations from"
+    )
+    node.add_argument("--x", type=float, default=0.0, help="start x (cm)")
+    node.add_argument("--y", type=float, default=0.0, help="start y (cm)")
+    node.add_argument("--time-scale", type=_positive_float, default=1.0, help="simulated task time factor")
+    node.add_argument("--heartbeat", type=_positive_float, default=0.5, help="seconds between heartbeats")
+    node.add_argument(
+        "--connect-timeout", type=_positive_float, default=30.0, help="give up registering after"
+    )
     demo = commands.add_parser("demo", help="run the thesis' figure 3.6 scenario and report")
     demo.add_argument("--time-scale", type=_positive_float, default=0.02, help="simulated task time factor")
     return parser
 
 
-def _positive_int(text: str) -> int:
+def _env(name: str, default: str) -> str:
+    return os.environ.get(name, default)
+
+
+def _count(text: str) -> int:
     value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
     return value
 
 
@@ -55,10 +89,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         from txrobot._demo import run_figure_3_6
 
         return 0 if asyncio.run(run_figure_3_6(args.time_scale)) else 1
-    from txrobot._up import run_up
+    if args.command == "node":
+        from txrobot._node import run_node as run
+    else:
+        from txrobot._up import run_up as run
 
     with contextlib.suppress(KeyboardInterrupt):
-        return asyncio.run(_until_signal(run_up(args)))
+        return asyncio.run(_until_signal(run(args)))
     return 0
 
 

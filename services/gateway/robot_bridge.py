@@ -202,7 +202,7 @@ class RobotBridge:
     async def publishEvent(self, robot: str, event: Any) -> None:
         self._session(robot)
         parsed = thrift_to_model(event)
-        if parsed.type.startswith(_SYSTEM_PREFIXES) or parsed.type not in self._catalogue.event_types:
+        if not self._catalogue.is_publishable(parsed.type):
             raise UnknownEventType(f"robots may not publish {parsed.type!r}", event_type=parsed.type)
         await self._bus.publish(parsed.type, {**parsed.payload, "robot": robot}, source=robot)
 

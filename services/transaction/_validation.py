@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,6 +25,8 @@ __all__ = ["MAX_TASK_LISTS", "MAX_TASKS_PER_LIST", "parse_transaction"]
 MAX_TASK_LISTS = 16
 MAX_TASKS_PER_LIST = 64
 MAX_WAIT_SECONDS = 3600.0
+MAX_LABEL = 200
+MAX_PARAMETER_BYTES = 16 << 10
 _SERVER_FIELDS = ("state", "reason", "leased", "created_at", "ended_at")
 
 
@@ -45,9 +48,10 @@ def parse_transaction(
             max_priority=max_priority,
         )
     _check_shape(tx)
+    _check_sizes(tx)
     for index, task_list in enumerate(tx.task_lists):
         for position, task in enumerate(task_list.tasks):
-            _fill_task(task, catalogue, where=f"task_lists[{index}].tasks[{position}]")
+            _fill_task(task, catalogue, where=f"task_lists.{index}.tasks.{position}")
     _check_emergency(tx)
     _check_attributes(tx, weights)
     return tx
@@ -71,23 +75,42 @@ def _first_error(exc: ValidationError) -> str:
 
 def _check_shape(tx: Transaction) -> None:
     if not tx.task_lists:
-        raise EmptyTransaction("a transaction needs at least one task list", transaction=tx.id)
+        raise EmptyTransaction("a transaction needs at least one task list", field="task_lists")
     if len(tx.task_lists) > MAX_TASK_LISTS:
         raise InvalidArgument(
             f"at most {MAX_TASK_LISTS} task lists per transaction", count=len(tx.task_lists)
         )
     for index, task_list in enumerate(tx.task_lists):
         if not task_list.tasks:
-            raise EmptyTransaction(f"task_lists[{index}] has no tasks", transaction=tx.id, index=index)
+            raise EmptyTransaction(f"task_lists[{index}] has no tasks", field=f"task_lists.{index}.tasks")
         if len(task_list.tasks) > MAX_TASKS_PER_LIST:
-            raise InvalidArgument(f"at most {MAX_TASKS_PER_LIST} tasks per task list", index=index)
+            raise InvalidArgument(
+                f"at most {MAX_TASKS_PER_LIST} tasks per task list", field=f"task_lists.{index}.tasks"
+            )
+
+
+def _check_sizes(tx: Transaction) -> None:
+    if len(tx.label) > MAX_LABEL:
+        raise InvalidArgument(f"label longer than {MAX_LABEL} characters", field="label")
+    for name, argument in tx.attributes.items():
+        if len(name) > MAX_LABEL or len(argument) > MAX_LABEL:
+            raise InvalidArgument(f"attribute longer than {MAX_LABEL} characters", field="attributes")
+    for index, task_list in enumerate(tx.task_lists):
+        for position, task in enumerate(task_list.tasks):
+            if len(json.dumps(task.parameters)) > MAX_PARAMETER_BYTES:
+                raise InvalidArgument(
+                    f"task parameters over {MAX_PARAMETER_BYTES} bytes",
+                    field=f"task_lists.{index}.tasks.{position}.parameters",
+                )
 
 
 def _fill_task(task: Any, catalogue: Catalogue, *, where: str) -> None:
     kind = catalogue.task_kinds.get(task.kind)
     if kind is None:
         known = ", ".join(sorted(catalogue.task_kinds))
-        raise UnknownTaskKind(f"{where}: unknown task kind {task.kind!r} (known: {known})", kind=task.kind)
+        raise UnknownTaskKind(
+            f"{where}: unknown task kind {task.kind!r} (known: {known})", field=where, kind=task.kind
+        )
     if task.resources and sorted(task.resources) != sorted(kind.resources):
         raise InvalidArgument(
             f"{where}: task {task.kind!r} needs {list(kind.resources)}, not {task.resources}", kind=task.kind
@@ -116,9 +139,10 @@ def _check_attributes(tx: Transaction, weights: Mapping[str, AttributeWeight]) -
         weight = weights.get(name)
         if weight is None:
             raise InvalidArgument(
-                f"unknown attribute {name!r} (known: {', '.join(sorted(weights)) or 'none'})", attribute=name
+                f"unknown attribute {name!r} (known: {', '.join(sorted(weights)) or 'none'})",
+                field=f"attributes.{name}",
             )
         try:
             weight.validate(argument)
         except ValueError as exc:
-            raise InvalidArgument(f"attribute {name!r}: {exc}", attribute=name) from exc
+            raise InvalidArgument(f"attribute {name!r}: {exc}", field=f"attributes.{name}") from exc

@@ -138,6 +138,8 @@ class TriggerService:
             raise InvalidArgument(f"invalid trigger: {where}: {error['msg']}", errors=exc.errors()) from exc
         if trigger.id:
             check_id(trigger.id, "trigger id")
+        if len(trigger.label) > 200:
+            raise InvalidArgument("label longer than 200 characters", field="label")
         self._check_event_type(trigger.event_type)
         check_filter(trigger.filter)
         if trigger.mode is TriggerMode.REPEAT and trigger.remaining < 1:

@@ -1,0 +1,58 @@
+"""The FastAPI application: REST over the services, events over a websocket.
+
+The app translates HTTP to service calls and nothing more; see docs/api.md.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from fastapi import FastAPI, Request
+
+from txrobot import __version__
+
+from . import api_events, api_parameters, api_resources, api_transactions, api_triggers
+from ._deps import plane_of
+from ._errors import install_error_handlers
+from ._limits import BodyLimit
+from .config import GatewayConfig
+from .schemas import Health
+from .websocket import events_socket
+
+if TYPE_CHECKING:
+    from txrobot.system import ControlPlane
+
+__all__ = ["create_app"]
+
+_DESCRIPTION = """
+REST API of the txrobot control plane. Reads are open; every mutating call
+and the event websocket (`/ws`) need `Authorization: Bearer TOKEN`.
+Errors are JSON `{"error": {"type", "message", "field", "details"}}`.
+"""
+
+
+def create_app(
+    plane: ControlPlane, token: str, config: GatewayConfig | None = None, robot_port: int = 0
+) -> FastAPI:
+    """An app serving ``plane``; ``token`` guards mutating calls and the websocket."""
+    config = config or GatewayConfig()
+    app = FastAPI(title="txrobot", version=__version__, description=_DESCRIPTION)
+    app.state.plane = plane
+    app.state.token = token
+    app.state.config = config
+    app.state.robot_port = robot_port
+    install_error_handlers(app)
+    app.add_middleware(BodyLimit, max_bytes=config.max_body_bytes)
+    for module in (api_resources, api_transactions, api_triggers, api_parameters, api_events):
+        app.include_router(module.router)
+    app.add_api_websocket_route("/ws", events_socket)
+
+    @app.get("/health", response_model=Health, tags=["health"])
+    async def health(request: Request) -> Health:
+        """Liveness; open without a token."""
+        robots = await plane_of(request).resources.robots()
+        return Health(
+            status="ok", version=__version__, robots=len(robots), robot_port=request.app.state.robot_port
+        )
+
+    return app

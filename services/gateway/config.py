@@ -1,0 +1,41 @@
+"""Gateway settings."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["GatewayConfig"]
+
+
+def _env(name: str, default: str) -> str:
+    return os.environ.get(name, default)
+
+
+@dataclass
+class GatewayConfig:
+    """Where the gateway listens and what it accepts. Environment variables override the defaults."""
+
+    host: str = field(default_factory=lambda: _env("TXROBOT_HOST", "127.0.0.1"))
+    """HTTP/websocket bind address (TXROBOT_HOST)."""
+    port: int = field(default_factory=lambda: int(_env("TXROBOT_PORT", "8765")))
+    """HTTP/websocket port; 0 picks a free one (TXROBOT_PORT)."""
+    robot_host: str = field(default_factory=lambda: _env("TXROBOT_ROBOT_HOST", "127.0.0.1"))
+    """Bind address of the Thrift RobotGateway for robot nodes (TXROBOT_ROBOT_HOST)."""
+    robot_port: int = field(default_factory=lambda: int(_env("TXROBOT_ROBOT_PORT", "9090")))
+    """Thrift RobotGateway port; 0 picks a free one (TXROBOT_ROBOT_PORT)."""
+    token: str | None = field(default_factory=lambda: os.environ.get("TXROBOT_TOKEN") or None)
+    """Bearer token for mutating calls and the websocket (TXROBOT_TOKEN); generated if unset."""
+    state_dir: Path = field(default_factory=lambda: Path(_env("TXROBOT_STATE_DIR", ".state")))
+    """Where a generated token is kept (TXROBOT_STATE_DIR)."""
+    max_body_bytes: int = 1 << 20
+    """Largest accepted request body."""
+    max_event_payload_bytes: int = 64 << 10
+    """Largest accepted event payload (as JSON)."""
+    ws_queue_size: int = 1000
+    """Events queued per websocket before the connection is closed as too slow."""
+    ws_max_message_bytes: int = 64 << 10
+    """Largest websocket message from a client."""
+    max_list: int = 10_000
+    """Most items a list endpoint returns at once."""

@@ -1,0 +1,85 @@
+"""The gateway process: uvicorn serving the app, and the Thrift robot bridge."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from typing import TYPE_CHECKING
+
+import uvicorn
+
+from ._auth import resolve_token
+from .app import create_app
+from .config import GatewayConfig
+from .robot_bridge import RobotBridge
+
+if TYPE_CHECKING:
+    from txrobot.system import ControlPlane
+
+__all__ = ["Gateway"]
+
+log = logging.getLogger(__name__)
+
+
+class Gateway:
+    """Serves ``plane`` over HTTP/websocket and Thrift until stopped."""
+
+    def __init__(self, plane: ControlPlane, config: GatewayConfig | None = None) -> None:
+        self.plane = plane
+        self.config = config or GatewayConfig()
+        self.token, self.token_generated = resolve_token(self.config.token, self.config.state_dir)
+        self.bridge = RobotBridge(
+            plane.bus,
+            plane.resources,
+            host=self.config.robot_host,
+            port=self.config.robot_port,
+            catalogue=plane.catalogue,
+        )
+        self._server: uvicorn.Server | None = None
+        self._serving: asyncio.Task[None] | None = None
+        self.port = self.config.port
+
+    @property
+    def url(self) -> str:
+        """Base URL of the HTTP API."""
+        return f"http://{self.config.host}:{self.port}"
+
+    async def start(self) -> None:
+        """Start the Thrift bridge and the HTTP server; returns once both listen."""
+        robot_port = await self.bridge.start()
+        app = create_app(self.plane, self.token, self.config, robot_port=robot_port)
+        uv_config = uvicorn.Config(
+            app,
+            host=self.config.host,
+            port=self.config.port,
+            log_level="warning",
+            lifespan="off",
+            ws_max_size=self.config.ws_max_message_bytes,
+            ws_ping_interval=20.0,
+        )
+        self._server = uvicorn.Server(uv_config)
+        self._server.install_signal_handlers = lambda: None  # the caller owns the signals
+        self._serving = asyncio.create_task(self._server.serve(), name="gateway-http")
+        while not self._server.started:
+            if self._serving.done():
+                self._serving.result()  # raises the bind error
+                raise RuntimeError("the HTTP server stopped before it started")
+            await asyncio.sleep(0.01)
+        self.port = self._server.servers[0].sockets[0].getsockname()[1]
+
+    async def stop(self) -> None:
+        """Stop serving (idempotent)."""
+        if self._server is not None and self._serving is not None:
+            self._server.should_exit = True
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._serving, 5)
+            self._server = self._serving = None
+        await self.bridge.stop()
+
+    async def __aenter__(self) -> Gateway:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()

@@ -1,0 +1,149 @@
+"""The event websocket at ``/ws``.
+
+Authenticate with ``Authorization: Bearer TOKEN`` or ``?token=TOKEN``;
+``?topics=a.*,b`` subscribes at once. Messages are JSON objects with an ``op``:
+
+client → server
+    ``{"op": "subscribe", "topics": [...]}``, ``{"op": "unsubscribe", "topics": [...]}``
+    (answered with ``{"op": "subscribed", "topics": [every current pattern]}``),
+    ``{"op": "publish", "type": T, "payload": {...}}`` (answered ``{"op": "published", "seq": N}``),
+    ``{"op": "ping"}`` (answered ``{"op": "pong"}``).
+server → client
+    ``{"op": "event", "event": {type, payload, source, seq, timestamp}}`` in publication order;
+    ``{"op": "error", "message": ...}`` for a bad message (the connection stays open).
+
+Slow clients: each connection has one bounded queue (``ws_queue_size``
+events). A client that falls that far behind is disconnected with close code
+1013 ("try again later") instead of stalling anyone; events are never
+silently skipped on a connection that stays open.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from typing import Any
+
+from fastapi import WebSocket, WebSocketDisconnect
+
+from txrobot.services.exceptions import ServiceError
+from txrobot.shared.bus import BusError, Overflow, Subscription, SubscriptionClosed, SubscriptionOverflow
+
+from ._auth import token_matches
+from .api_events import check_publishable
+
+__all__ = ["events_socket"]
+
+#: A topic nobody publishes: a connection with no topics listens to it.
+_IDLE = "_idle"
+_MAX_TOPICS = 64
+
+
+async def events_socket(websocket: WebSocket) -> None:
+    """Serve one websocket connection."""
+    app = websocket.app
+    offered = websocket.headers.get("authorization") or websocket.query_params.get("token")
+    if not token_matches(offered, app.state.token):
+        await websocket.close(code=1008, reason="a valid bearer token is required")
+        return
+    await websocket.accept()
+    connection = _Connection(websocket)
+    try:
+        initial = [t for t in websocket.query_params.get("topics", "").split(",") if t]
+        if initial:
+            await connection.change(initial, add=True)
+        await connection.run()
+    finally:
+        connection.close()
+
+
+class _Connection:
+    def __init__(self, websocket: WebSocket) -> None:
+        self.ws = websocket
+        self.app = websocket.app
+        config = self.app.state.config
+        self.topics: list[str] = []
+        self.sub: Subscription = self.app.state.plane.bus.subscribe(
+            _IDLE, maxsize=config.ws_queue_size, overflow=Overflow.DISCONNECT, owner=None
+        )
+
+    async def run(self) -> None:
+        sender = asyncio.create_task(self._send_events())
+        receiver = asyncio.create_task(self._receive())
+        done, pending = await asyncio.wait({sender, receiver}, return_when=asyncio.FIRST_COMPLETED)
+        for task in pending:
+            task.cancel()
+        for task in pending:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        for task in done:
+            with contextlib.suppress(WebSocketDisconnect, asyncio.CancelledError):
+                task.result()
+
+    def close(self) -> None:
+        self.sub.close()
+
+    async def change(self, topics: Any, *, add: bool) -> None:
+        if not isinstance(topics, list) or not all(isinstance(t, str) for t in topics):
+            raise ValueError("topics must be a list of strings")
+        wanted = (
+            list(dict.fromkeys([*self.topics, *topics]))
+            if add
+            else [t for t in self.topics if t not in topics]
+        )
+        if len(wanted) > _MAX_TOPICS:
+            raise ValueError(f"at most {_MAX_TOPICS} topics per connection")
+        self.sub.set_patterns(tuple(wanted) or (_IDLE,))
+        self.topics = wanted
+        await self.ws.send_json({"op": "subscribed", "topics": self.topics})
+
+    async def _send_events(self) -> None:
+        try:
+            async for event in self.sub:
+                await self.ws.send_text(_event_json(event))
+        except SubscriptionOverflow:
+            await self.ws.close(code=1013, reason=f"too slow: over {self.sub.maxsize} events queued")
+        except SubscriptionClosed:
+            return
+
+    async def _receive(self) -> None:
+        while True:
+            text = await self.ws.receive_text()
+            try:
+                await self._handle(json.loads(text))
+            except (ValueError, TypeError, KeyError, ServiceError, BusError) as exc:
+                await self.ws.send_json({"op": "error", "message": str(exc)})
+
+    async def _handle(self, message: Any) -> None:
+        if not isinstance(message, dict):
+            raise ValueError("a message must be a JSON object with an 'op'")
+        op = message.get("op")
+        if op in ("subscribe", "unsubscribe"):
+            await self.change(message.get("topics"), add=op == "subscribe")
+        elif op == "publish":
+            await self._publish(message)
+        elif op == "ping":
+            await self.ws.send_json({"op": "pong"})
+        else:
+            raise ValueError(f"unknown op {op!r}: use subscribe, unsubscribe, publish or ping")
+
+    async def _publish(self, message: dict[str, Any]) -> None:
+        plane, config = self.app.state.plane, self.app.state.config
+        event_type, payload = message.get("type"), message.get("payload", {})
+        if not isinstance(event_type, str):
+            raise ValueError("publish needs a 'type' string")
+        check_publishable(plane.catalogue, event_type, payload, config.max_event_payload_bytes)
+        event = await plane.bus.publish(event_type, payload, source="ws")
+        await self.ws.send_json({"op": "published", "seq": event.seq})
+
+
+def _event_json(event: Any) -> str:
+    body = {
+        "type": event.type,
+        "payload": event.payload,
+        "source": event.source,
+        "seq": event.seq,
+        "timestamp": event.timestamp,
+    }
+    return json.dumps({"op": "event", "event": body}, default=str)

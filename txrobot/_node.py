@@ -1,0 +1,76 @@
+"""``txrobot node``: one simulated Loomo as a separate robot-node process (Thrift)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+
+import httpx
+
+from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared.robot.thrift_link import ThriftLink
+from txrobot.twin import FakeLoomo
+
+__all__ = ["run_node"]
+
+log = logging.getLogger(__name__)
+
+
+async def run_node(args: argparse.Namespace) -> int:
+    """Serve until cancelled; reconnects while the gateway is away."""
+    locations = await _locations(args.api) if args.api else DEFAULT_LOCATIONS
+    node = FakeLoomo(
+        args.robot, x_cm=args.x, y_cm=args.y, locations=lambda: locations, time_scale=args.time_scale
+    )
+    gateway_host, gateway_port = _address(args.gateway)
+    listen_host, listen_port = _address(args.listen)
+    link = ThriftLink(
+        node,
+        gateway_host,
+        gateway_port,
+        listen_host=listen_host,
+        listen_port=listen_port,
+        advertise_host=args.advertise,
+        heartbeat_interval=args.heartbeat,
+    )
+    await _start_with_retry(link, args.connect_timeout)
+    print(
+        f"txrobot node: {args.robot} registered at {args.gateway}, serving commands on port {link.port}",
+        flush=True,
+    )
+    try:
+        await asyncio.Event().wait()
+    except asyncio.CancelledError:
+        print(f"txrobot node: {args.robot} stopping", flush=True)
+    finally:
+        await link.stop()
+    return 0
+
+
+async def _start_with_retry(link: ThriftLink, timeout: float) -> None:
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while True:
+        try:
+            await link.start()
+            return
+        except Exception as exc:  # the gateway may still be starting
+            if loop.time() > deadline:
+                raise SystemExit(f"txrobot node: cannot register with the gateway: {exc}") from exc
+            log.info("gateway not ready (%s); retrying", exc)
+            await asyncio.sleep(0.5)
+
+
+async def _locations(api: str) -> dict:
+    async with httpx.AsyncClient(base_url=api, timeout=5) as client:
+        response = await client.get("/parameters/map.locations")
+        response.raise_for_status()
+        return response.json()["value"]
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise SystemExit(f"txrobot node: expected HOST:PORT, got {text!r}")
+    return host, int(port)
