@@ -78,6 +78,7 @@ class ResourceService:
         self._robots: dict[str, list[str]] = {}
         self._last_heartbeat: dict[str, float] = {}
         self._tasks: list[asyncio.Task[None]] = []
+        self._retired_epochs: dict[str, int] = {}
 
     # -- lifecycle -------------------------------------------------------
 
@@ -135,11 +136,13 @@ class ResourceService:
         for spec in specs:
             entry = self._entries.get(spec.id)
             if entry is None:
-                entry = self._entries[spec.id] = _Entry(spec.model_copy(update={"holders": [], "epoch": 0}))
+                # A returning resource continues its epochs, so old leases stay fenced off.
+                epoch = self._retired_epochs.pop(spec.id, 0)
+                entry = self._entries[spec.id] = _Entry(spec.model_copy(update={"holders": [], "epoch": epoch}))
             entry.resource.state = ResourceState.ONLINE
             entry.resource.last_heartbeat = now
             registered.append(entry.resource.model_copy(deep=True))
-        removed = [self._entries.pop(rid).resource for rid in sorted(dropped)]
+        removed = [self._retire(rid) for rid in sorted(dropped)]
         self._robots[robot] = [spec.id for spec in specs]
         self._last_heartbeat[robot] = now
         await self._publish("robot.registered", robot=robot, resources=[r.id for r in registered])
@@ -155,7 +158,7 @@ class ResourceService:
         ids = self._robot_ids(robot)
         del self._robots[robot]
         self._last_heartbeat.pop(robot, None)
-        removed = [self._entries.pop(rid).resource for rid in ids]
+        removed = [self._retire(rid) for rid in ids]
         for resource in removed:
             await self._publish("resource.removed", resource=_dump(resource))
         await self._publish("robot.unregistered", robot=robot)
@@ -328,6 +331,11 @@ class ResourceService:
             )
 
     # -- internals -------------------------------------------------------
+
+    def _retire(self, resource_id: str) -> Resource:
+        resource = self._entries.pop(resource_id).resource
+        self._retired_epochs[resource_id] = resource.epoch
+        return resource
 
     def _lease_request(self, holder: str, resource_ids: Iterable[str]) -> list[_Entry]:
         check_id(holder, "holder")
