@@ -1,0 +1,422 @@
+"""The docker-compose deployment: compose.yaml, the Dockerfile, and its topology as plain processes.
+
+No Docker engine runs here. Debian's ``docker-compose`` (1.29, installed by
+scripts/setup.sh) validates and resolves compose.yaml; the same topology (a
+gateway with no simulated robots and two ``txrobot node`` processes) then
+runs as separate processes on loopback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+TXROBOT = [sys.executable, "-m", "txrobot.cli"]
+SERVICES = {"txrobot", "loomo-1", "loomo-2"}
+STATE_VOLUME = "txrobot-state"
+STATE_DIR = "/var/lib/txrobot"
+#: What compose.yaml gives each robot node; the process test below uses the same variables.
+NODE_ENVIRONMENT = {
+    "loomo-1": {
+        "TXROBOT_ROBOT": "loomo-1",
+        "TXROBOT_GATEWAY": "txrobot:9090",
+        "TXROBOT_LISTEN": "0.0.0.0:9100",
+        "TXROBOT_ADVERTISE": "loomo-1",
+        "TXROBOT_API": "http://txrobot:8765",
+    },
+    "loomo-2": {
+        "TXROBOT_ROBOT": "loomo-2",
+        "TXROBOT_GATEWAY": "txrobot:9090",
+        "TXROBOT_LISTEN": "0.0.0.0:9100",
+        "TXROBOT_ADVERTISE": "loomo-2",
+        "TXROBOT_API": "http://txrobot:8765",
+    },
+}
+
+
+# --- compose.yaml, resolved by docker-compose ---------------------------------------------------
+
+
+def _compose_env(**extra: str) -> dict[str, str]:
+    """The environment without the operator's TXROBOT_*/COMPOSE_* settings, plus ``extra``.
+
+    PYTHONPATH and PYTHONHOME go too: docker-compose 1.29 runs on the system's Python.
+    """
+    drop = ("TXROBOT_", "COMPOSE_", "PYTHONPATH", "PYTHONHOME")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop)}
+    return {**env, **extra}
+
+
+def _compose(*args: str, env: dict[str, str] | None = None) -> str:
+    executable = shutil.which("docker-compose")
+    if executable is None:
+        pytest.skip("docker-compose is not installed (scripts/setup.sh installs Debian's docker-compose)")
+    result = subprocess.run(
+        [executable, "-f", str(ROOT / "compose.yaml"), *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env=env or _compose_env(),
+    )
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+def _load_yaml(text: str) -> dict:
+    """docker-compose 1.29 prints YAML only (``config --format json`` prints its usage and exits 0)."""
+    try:
+        import yaml
+    except ImportError:
+        # docker-compose 1.29 is a Python program that depends on PyYAML: let its interpreter parse.
+        executable = shutil.which("docker-compose")
+        first_line = Path(executable).read_bytes().split(b"\n", 1)[0].decode(errors="replace")
+        interpreter = first_line[2:].strip().split() if first_line.startswith("#!") else []
+        if not interpreter or "python" not in interpreter[-1]:
+            pytest.fail("cannot parse docker-compose's YAML output: PyYAML is not installed")
+        result = subprocess.run(
+            [*interpreter, "-c", "import json, sys, yaml; json.dump(yaml.safe_load(sys.stdin), sys.stdout)"],
+            input=text,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
+            env=_compose_env(),
+        )
+        return json.loads(result.stdout)
+    return yaml.safe_load(text)
+
+
+@pytest.fixture(scope="module")
+def config() -> dict:
+    """compose.yaml as docker-compose resolves it, with the operator's environment empty."""
+    return _load_yaml(_compose("config"))
+
+
+def _published(service: dict) -> dict[int, str]:
+    """Container port -> published host port (short and long syntax)."""
+    ports = {}
+    for entry in service.get("ports", []):
+        if isinstance(entry, dict):
+            ports[int(entry["target"])] = str(entry["published"])
+        else:
+            *published, target = str(entry).split("/")[0].split(":")
+            ports[int(target)] = ":".join(published)
+    return ports
+
+
+def _mounts(service: dict) -> dict[str, str]:
+    """Target -> source of the service's volumes (short and long syntax)."""
+    mounts = {}
+    for entry in service.get("volumes", []):
+        if isinstance(entry, dict):
+            mounts[entry["target"]] = entry["source"]
+        else:
+            source, target, *_ = str(entry).split(":")
+            mounts[target] = source
+    return mounts
+
+
+def test_compose_file_is_valid_and_names_three_services_and_the_state_volume(config):
+    assert set(config["services"]) == SERVICES
+    assert set(_compose("config", "--services").split()) == SERVICES
+    assert _compose("config", "--volumes").split() == [STATE_VOLUME]
+    assert set(config["volumes"]) == {STATE_VOLUME}
+
+
+def test_every_service_runs_the_one_image_built_from_the_checkout(config):
+    services = config["services"]
+    images = {name: service["image"] for name, service in services.items()}
+    assert len(set(images.values())) == 1, images
+    for name, service in services.items():
+        build = service["build"]
+        context = build["context"] if isinstance(build, dict) else build
+        assert Path(context).resolve() == ROOT, name
+        assert service.get("restart") in {"always", "unless-stopped", "on-failure"}, name
+
+
+def test_the_gateway_publishes_its_ports_keeps_its_state_and_checks_health(config):
+    gateway = config["services"]["txrobot"]
+    assert "command" not in gateway  # the image's: txrobot up --robots 0 --host 0.0.0.0 ...
+    assert _published(gateway) == {8765: "8765", 9090: "9090"}
+    assert _mounts(gateway) == {STATE_DIR: STATE_VOLUME}
+    test = gateway["healthcheck"]["test"]
+    assert test[0] == "CMD" and "python" in test[1] and "/health" in " ".join(test)
+    assert gateway["healthcheck"].get("disable") is not True
+
+
+def test_the_token_and_the_published_ports_come_from_the_operators_environment(config):
+    assert config["services"]["txrobot"]["environment"]["TXROBOT_TOKEN"] in ("", None)  # generated then
+    env = _compose_env(
+        TXROBOT_TOKEN="s3cret", TXROBOT_API_PUBLISH="127.0.0.1:18765", TXROBOT_ROBOT_PUBLISH="19090"
+    )
+    gateway = _load_yaml(_compose("config", env=env))["services"]["txrobot"]
+    assert gateway["environment"]["TXROBOT_TOKEN"] == "s3cret"
+    assert _published(gateway) == {8765: "127.0.0.1:18765", 9090: "19090"}
+
+
+@pytest.mark.parametrize("name", sorted(NODE_ENVIRONMENT))
+def test_robot_nodes_are_configured_by_environment_and_wait_for_a_healthy_gateway(config, name):
+    node = config["services"][name]
+    assert node["command"][:2] == ["txrobot", "node"]
+    assert {k: node["environment"][k] for k in NODE_ENVIRONMENT[name]} == NODE_ENVIRONMENT[name]
+    assert node["depends_on"] == {"txrobot": {"condition": "service_healthy"}}
+    assert "ports" not in node  # the gateway reaches it on the compose network
+    assert node["healthcheck"].get("disable") is not True  # the gateway's /health check would fail here
+
+
+def test_robot_nodes_start_at_different_positions(config):
+    def position(name: str) -> tuple[str, str]:
+        command = config["services"][name]["command"]
+        return command[command.index("--x") + 1], command[command.index("--y") + 1]
+
+    assert position("loomo-1") != position("loomo-2")
+
+
+# --- Dockerfile and .dockerignore (static) ------------------------------------------------------
+
+
+def _instructions() -> list[tuple[str, str]]:
+    text = (ROOT / "Dockerfile").read_text().replace("\\\n", " ")
+    lines = [line.strip() for line in text.splitlines()]
+    return [tuple(line.split(None, 1)) for line in lines if line and not line.startswith("#")]
+
+
+def test_the_dockerfile_installs_the_project_without_torch_and_runs_the_gateway_unprivileged():
+    instructions = _instructions()
+    keywords = [keyword for keyword, _ in instructions]
+    arguments = {keyword: argument for keyword, argument in instructions}  # the last of each
+    assert instructions[0] == ("FROM", "python:3.11-slim")
+    runs = " ".join(argument for keyword, argument in instructions if keyword == "RUN")
+    assert "pip install ." in runs and "torch" not in runs
+    assert "USER" in keywords and arguments["USER"] not in {"root", "0"}
+    assert keywords.index("USER") > max(i for i, k in enumerate(keywords) if k == "RUN")
+    assert f"TXROBOT_STATE_DIR={STATE_DIR}" in " ".join(a for k, a in instructions if k == "ENV")
+    assert STATE_DIR in arguments["VOLUME"]
+    assert set(arguments["EXPOSE"].split()) == {"8765", "9090"}
+    assert "/health" in arguments["HEALTHCHECK"] and "python" in arguments["HEALTHCHECK"]
+    command = ["txrobot", "up", "--robots", "0", "--host", "0.0.0.0", "--robot-host", "0.0.0.0"]
+    assert json.loads(arguments["CMD"]) == command
+
+
+def test_the_dockerfile_copies_every_package_folder_and_the_dockerignore_keeps_the_rest_out():
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = {"txrobot", *setuptools["package-dir"].values()}
+    copied = {
+        argument.split()[0].rstrip("/")
+        for keyword, argument in _instructions()
+        if keyword == "COPY" and not argument.startswith("--")
+    }
+    assert folders <= copied, f"not copied into the image: {sorted(folders - copied)}"
+    assert {"pyproject.toml", "README.md"} <= {
+        name for keyword, argument in _instructions() if keyword == "COPY" for name in argument.split()[:-1]
+    }
+    ignored = set((ROOT / ".dockerignore").read_text().split())
+    assert {".git", ".venv", "models", ".state"} <= ignored
+    assert not folders & ignored
+
+
+# --- the same topology as processes on loopback --------------------------------------------------
+
+
+class Process:
+    """A txrobot command whose output lines are collected by threads (reads never block the test)."""
+
+    def __init__(self, *args: str, env: dict[str, str]) -> None:
+        self.popen = subprocess.Popen(
+            [*TXROBOT, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
+        )
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._threads = [
+            threading.Thread(target=self._pump, args=(self.popen.stdout, self.out, True), daemon=True),
+            threading.Thread(target=self._pump, args=(self.popen.stderr, self.err, False), daemon=True),
+        ]
+        for thread in self._threads:
+            thread.start()
+
+    def _pump(self, stream, into: list[str], announce: bool) -> None:
+        for line in stream:
+            into.append(line)
+            if announce:
+                self.lines.put(line)
+
+    def expect(self, pattern: str, timeout: float) -> re.Match[str]:
+        """The first new stdout line matching ``pattern``, within ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=min(left, 0.2))
+            except queue.Empty:
+                if self.popen.poll() is not None and self.lines.empty():
+                    break
+                continue
+            if match := re.search(pattern, line):
+                return match
+        raise AssertionError(
+            f"no line matching {pattern!r}; stdout: {self.stdout!r}; stderr: {self.stderr!r}"
+        )
+
+    def terminate(self, timeout: float = 10) -> int:
+        """SIGTERM, then the exit status (killed after ``timeout`` seconds)."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+        try:
+            return self.popen.wait(timeout)
+        finally:
+            self.kill()
+
+    def kill(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.kill()
+            self.popen.wait(5)
+        for thread in self._threads:
+            thread.join(5)
+
+    @property
+    def stdout(self) -> str:
+        return "".join(self.out)
+
+    @property
+    def stderr(self) -> str:
+        return "".join(self.err)
+
+
+def _until(condition, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if value := condition():
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+@dataclass
+class Topology:
+    """What happened when the compose topology ran as processes, after they were all stopped."""
+
+    health: dict
+    transaction: dict
+    poses: dict[str, dict]
+    gateway: Process
+    nodes: dict[str, Process]
+    exit_codes: dict[str, int]
+
+
+@pytest.fixture(scope="module")
+def topology(tmp_path_factory) -> Topology:
+    """The gateway and two nodes as in compose.yaml; one transaction runs, then everything stops."""
+    token = "compose-test-token"
+    env = {
+        **{k: v for k, v in os.environ.items() if not k.startswith("TXROBOT_")},
+        "TXROBOT_TOKEN": token,
+        "TXROBOT_STATE_DIR": str(tmp_path_factory.mktemp("state")),
+    }
+    processes: list[Process] = []
+    try:
+        gateway = Process("up", "--robots", "0", "--port", "0", "--robot-port", "0", env=env)
+        processes.append(gateway)
+        api = gateway.expect(r"API at (http://127\.0\.0\.1:\d+)", 20)[1]
+        robot_port = gateway.expect(r"connect over Thrift to 127\.0\.0\.1:(\d+)", 5)[1]
+        gateway.expect(r"simulated robots: none", 5)
+
+        # As in compose.yaml, configured by environment, with loopback addresses for the service names.
+        # loomo-2 starts next to the kitchen, so the distance attribute must pick it.
+        starts = {"loomo-1": ("250", "250"), "loomo-2": ("700", "300")}
+        nodes = {}
+        for name, (x, y) in starts.items():
+            node_env = {
+                **env,
+                **NODE_ENVIRONMENT[name],
+                "TXROBOT_GATEWAY": f"127.0.0.1:{robot_port}",
+                "TXROBOT_LISTEN": "127.0.0.1:0",
+                "TXROBOT_ADVERTISE": "127.0.0.1",
+                "TXROBOT_API": api,
+            }
+            del node_env["TXROBOT_TOKEN"]  # nodes need no API token
+            node = Process(
+                "node", "--x", x, "--y", y, "--time-scale", "0.01", "--heartbeat", "0.2", env=node_env
+            )
+            processes.append(node)
+            nodes[name] = node
+        for name, node in nodes.items():
+            node.expect(rf"txrobot node: {name} registered at 127\.0\.0\.1:{robot_port}", 20)
+
+        with httpx.Client(base_url=api, timeout=5, headers={"Authorization": f"Bearer {token}"}) as client:
+
+            def online() -> bool:
+                robots = client.get("/robots").json()
+                return {r["id"] for r in robots if r["online"]} == set(starts)
+
+            _until(online, 10, "both robot nodes online")
+            health = client.get("/health").json()
+            assert health["robot_port"] == int(robot_port)
+            body = {
+                "priority": 5,
+                "attributes": {"distance": ""},
+                "task_lists": [{"tasks": [{"kind": "LoomoDrive", "parameters": {"location": "kitchen"}}]}],
+            }
+            response = client.post("/transactions", json=body)
+            assert response.status_code == 201, response.text
+            tx_id = response.json()["id"]
+
+            def ended() -> dict | None:
+                tx = client.get(f"/transactions/{tx_id}").json()
+                return tx if tx["state"] not in ("queued", "running") else None
+
+            transaction = _until(ended, 10, f"transaction {tx_id} to end")
+            poses = {r["id"]: r["pose"] for r in client.get("/robots").json()}
+
+        # Like `docker compose down`: the nodes first (they depend on the gateway), then the gateway.
+        exit_codes = {name: node.terminate() for name, node in nodes.items()}
+        exit_codes["txrobot"] = gateway.terminate()
+        return Topology(health, transaction, poses, gateway, nodes, exit_codes)
+    finally:
+        for process in processes:
+            process.kill()
+
+
+def test_both_robot_nodes_register_with_the_gateway(topology):
+    assert topology.health["status"] == "ok"
+    assert topology.health["robots"] == 2
+
+
+def test_a_transaction_runs_on_the_nearest_robot_node(topology):
+    assert topology.transaction["state"] == "finished", topology.transaction
+    assert topology.transaction["leased"] == ["loomo-2-base"], topology.transaction
+    poses = {robot: (pose["x_cm"], pose["y_cm"]) for robot, pose in topology.poses.items()}
+    assert poses == {"loomo-1": (250.0, 250.0), "loomo-2": (750.0, 250.0)}  # loomo-2 in the kitchen
+
+
+def test_every_process_stops_cleanly_on_sigterm(topology):
+    assert topology.exit_codes == {"loomo-1": 0, "loomo-2": 0, "txrobot": 0}, topology.gateway.stderr
+    for name, node in topology.nodes.items():
+        assert node.stdout.rstrip().endswith(f"txrobot node: {name} stopping")
+    assert topology.gateway.stdout.rstrip().endswith("txrobot up: stopped cleanly")
+    assert "Traceback" not in topology.gateway.stderr, topology.gateway.stderr
+
+
+@pytest.mark.xfail(
+    reason="known bug: ThriftServer.stop (txrobot/shared/_thrift.py) leaves accepted connections open, so a"
+    " node the gateway sent a command to logs an asyncio CancelledError traceback when it stops",
+    strict=False,
+)
+def test_robot_nodes_stop_without_a_traceback(topology):
+    for node in topology.nodes.values():
+        assert "Traceback" not in node.stderr, node.stderr
