@@ -34,14 +34,24 @@ class ThriftServer:
         self._server = TAsyncServer(TAsyncProcessor(service, handler), self._socket)
         self.host = host
         self.port = port
+        self._connections: dict[asyncio.Task[Any], Any] = {}
 
     async def start(self) -> int:
         """Listen and serve; returns the bound port."""
         self._socket.listen()
         self.port = self._socket.raw_sock.getsockname()[1]
         self._server.loop = asyncio.get_running_loop()
-        self._server.server = await self._socket.accept(self._server.handle)
+        self._server.server = await self._socket.accept(self._handle)
         return self.port
+
+    async def _handle(self, client: Any) -> None:
+        task = asyncio.current_task()
+        assert task is not None
+        self._connections[task] = client.writer
+        try:
+            await self._server.handle(client)
+        finally:
+            self._connections.pop(task, None)
 
     async def stop(self) -> None:
         """Stop accepting and close (idempotent)."""
@@ -50,6 +60,11 @@ class ThriftServer:
             return
         self._server.server = None
         server.close()
+        # Close open connections too, so their handlers end before the loop does.
+        for writer in list(self._connections.values()):
+            writer.close()
+        if self._connections:
+            await asyncio.wait(list(self._connections), timeout=2)
         with contextlib.suppress(Exception):
             await asyncio.wait_for(server.wait_closed(), 2)
         self._socket.close()

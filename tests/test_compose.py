@@ -412,11 +412,7 @@ def test_every_process_stops_cleanly_on_sigterm(topology):
     assert "Traceback" not in topology.gateway.stderr, topology.gateway.stderr
 
 
-@pytest.mark.xfail(
-    reason="known bug: ThriftServer.stop (txrobot/shared/_thrift.py) leaves accepted connections open, so a"
-    " node the gateway sent a command to logs an asyncio CancelledError traceback when it stops",
-    strict=False,
-)
 def test_robot_nodes_stop_without_a_traceback(topology):
+    """Regression: ThriftServer.stop left accepted connections open, so a stopping node logged a traceback."""
     for node in topology.nodes.values():
         assert "Traceback" not in node.stderr, node.stderr

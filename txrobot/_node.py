@@ -19,7 +19,7 @@ log = logging.getLogger(__name__)
 
 async def run_node(args: argparse.Namespace) -> int:
     """Serve until cancelled; reconnects while the gateway is away."""
-    locations = await _locations(args.api) if args.api else DEFAULT_LOCATIONS
+    locations = await _locations(args.api, args.connect_timeout) if args.api else DEFAULT_LOCATIONS
     node = FakeLoomo(
         args.robot, x_cm=args.x, y_cm=args.y, locations=lambda: locations, time_scale=args.time_scale
     )
@@ -62,11 +62,22 @@ async def _start_with_retry(link: ThriftLink, timeout: float) -> None:
             await asyncio.sleep(0.5)
 
 
-async def _locations(api: str) -> dict:
+async def _locations(api: str, timeout: float) -> dict:
+    """The map's named locations from the API, retried while it starts."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
     async with httpx.AsyncClient(base_url=api, timeout=5) as client:
-        response = await client.get("/parameters/map.locations")
-        response.raise_for_status()
-        return response.json()["value"]
+        while True:
+            try:
+                response = await client.get("/parameters/map.locations")
+                response.raise_for_status()
+                return response.json()["value"]
+            except (httpx.HTTPError, KeyError, ValueError) as exc:
+                if loop.time() > deadline:
+                    raise SystemExit(
+                        f"txrobot node: cannot read the named locations from {api}: {exc}"
+                    ) from exc
+                await asyncio.sleep(0.5)
 
 
 def _address(text: str) -> tuple[str, int]:

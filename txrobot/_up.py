@@ -66,7 +66,8 @@ async def _start_robots(plane: ControlPlane, gateway: Gateway, args: argparse.Na
 
 
 def _banner(gateway: Gateway, robots: list[str]) -> None:
-    print(f"txrobot up: API at {gateway.url} (docs at {gateway.url}/docs)", flush=True)
+    where = " (all interfaces)" if gateway.config.host in ("0.0.0.0", "::") else ""
+    print(f"txrobot up: API at {gateway.url}{where} (docs at {gateway.url}/docs)", flush=True)
     print(f"txrobot up: robot nodes connect over Thrift to {gateway.config.robot_host}:{gateway.bridge.port}")
     if gateway.token_generated:
         print(f"txrobot up: generated API token (shown once): {gateway.token}")

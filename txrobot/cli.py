@@ -12,6 +12,8 @@ import sys
 from collections.abc import Sequence
 
 from txrobot import __version__
+from txrobot._client_cli import COMMANDS as CLIENT_COMMANDS
+from txrobot._client_cli import add_client_commands, run_client_command
 
 __all__ = ["main"]
 
@@ -58,6 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo = commands.add_parser("demo", help="run the thesis' figure 3.6 scenario and report")
     demo.add_argument("--time-scale", type=_positive_float, default=0.02, help="simulated task time factor")
+    add_client_commands(commands)
     return parser
 
 
@@ -85,6 +88,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
+    if args.command in CLIENT_COMMANDS:
+        return run_client_command(args)
     if args.command == "demo":
         from txrobot._demo import run_figure_3_6
 

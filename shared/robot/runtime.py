@@ -58,11 +58,14 @@ class NodeRuntime:
         """Register, then beat until stopped (idempotent)."""
         if self._beater is not None:
             return
+        await self._register()
+        self._beater = asyncio.create_task(self._heartbeats(), name=f"{self.robot}-heartbeat")
+
+    async def _register(self) -> None:
         registered = await self.uplink.register(self.robot, self.node.resources())
         self._own = {r.id for r in registered}
         for resource in registered:
             self.fence.observe(resource.id, resource.epoch)
-        self._beater = asyncio.create_task(self._heartbeats(), name=f"{self.robot}-heartbeat")
         await self.publish_pose()
 
     async def stop(self, *, unregister: bool = False) -> None:
@@ -102,7 +105,20 @@ class NodeRuntime:
             self.fence.observe(lease.resource_id, lease.epoch)
         runner = asyncio.create_task(self._run(run_id, task, leases), name=f"{self.robot}-{run_id}")
         self._running[run_id] = (runner, leases)
+        runner.add_done_callback(lambda done: self._never_ran(run_id, done))
         return True, ""
+
+    def _never_ran(self, run_id: str, runner: asyncio.Task[None]) -> None:
+        # A task cancelled before its first step skips _run entirely; report it here.
+        entry = self._running.get(run_id)
+        if entry is None or entry[0] is not runner:
+            return
+        del self._running[run_id]
+        if not self._silent:
+            result = TaskResult(
+                run_id=run_id, status=TaskStatus.CANCELLED, reason="cancelled before it started"
+            )
+            asyncio.get_running_loop().create_task(self._report(result))
 
     def cancel_task(self, run_id: str) -> None:
         """Cancel a running task (unknown runs are ignored)."""
@@ -147,9 +163,10 @@ class NodeRuntime:
             status, reason = TaskStatus.FAILED, f"node error: {exc}"
         finally:
             self._running.pop(run_id, None)
-        if self._silent:
-            return
-        result = TaskResult(run_id=run_id, status=status, reason=reason, output=output)
+        if not self._silent:
+            await self._report(TaskResult(run_id=run_id, status=status, reason=reason, output=output))
+
+    async def _report(self, result: TaskResult) -> None:
         with contextlib.suppress(Exception):
             await self.uplink.report_result(self.robot, result)
             await self.publish_pose()
@@ -178,4 +195,14 @@ class NodeRuntime:
             try:
                 await self.uplink.heartbeat(self.robot)
             except Exception as exc:  # keep beating: the server may come back
-                log.warning("heartbeat of %s failed: %s", self.robot, exc)
+                if not _forgotten(exc):
+                    log.warning("heartbeat of %s failed: %s", self.robot, exc)
+                    continue
+                log.warning("the server forgot %s (it restarted?); registering again", self.robot)
+                with contextlib.suppress(Exception):
+                    await self._register()
+
+
+def _forgotten(exc: Exception) -> bool:
+    """Whether a heartbeat failed because the server does not know the robot."""
+    return type(exc).__name__ == "UnknownRobot" or getattr(exc, "kind", None) == "UnknownRobot"
