@@ -138,7 +138,9 @@ class ResourceService:
             if entry is None:
                 # A returning resource continues its epochs, so old leases stay fenced off.
                 epoch = self._retired_epochs.pop(spec.id, 0)
-                entry = self._entries[spec.id] = _Entry(spec.model_copy(update={"holders": [], "epoch": epoch}))
+                entry = self._entries[spec.id] = _Entry(
+                    spec.model_copy(update={"holders": [], "epoch": epoch})
+                )
             entry.resource.state = ResourceState.ONLINE
             entry.resource.last_heartbeat = now
             registered.append(entry.resource.model_copy(deep=True))

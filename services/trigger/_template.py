@@ -18,10 +18,12 @@ def check_filter(filter_: Mapping[str, Any]) -> None:
     """Raise :class:`InvalidTemplate` unless ``filter_`` maps paths to scalars or lists of them."""
     for path, expected in filter_.items():
         if not path or any(not part for part in path.split(".")):
-            raise InvalidTemplate(f"invalid filter path {path!r}", path=path)
+            raise InvalidTemplate(f"invalid filter path {path!r}", field="filter", path=path)
         values = expected if isinstance(expected, list) else [expected]
         if not all(isinstance(v, _SCALARS) for v in values):
-            raise InvalidTemplate(f"filter {path!r} must be a scalar or a list of scalars", path=path)
+            raise InvalidTemplate(
+                f"filter {path!r} must be a scalar or a list of scalars", field="filter", path=path
+            )
 
 
 def lookup(payload: Mapping[str, Any], path: str) -> Any:

@@ -147,19 +147,20 @@ class TriggerService:
         if trigger.transaction is None and not has_action:
             raise InvalidArgument("a trigger needs a transaction (or a Python action)", trigger=trigger.id)
         if trigger.transaction is not None:
-            self._transactions.validate(trigger.transaction)
+            _validate_template(self._transactions, trigger.transaction)
         return trigger
 
     def _check_event_type(self, pattern: str) -> None:
         try:
             validate_pattern(pattern)
         except InvalidTopic as exc:
-            raise UnknownEventType(str(exc), event_type=pattern) from exc
+            raise UnknownEventType(str(exc), field="event_type", event_type=pattern) from exc
         if not self._catalogue.knows_event_pattern(pattern):
             known = ", ".join(sorted(t for t in self._catalogue.event_types if "." not in t))
             raise UnknownEventType(
                 f"no known event type matches {pattern!r} (robot events: {known}; system: resource.*, "
                 "transaction.*, task.*, trigger.*, parameter.changed)",
+                field="event_type",
                 event_type=pattern,
             )
 
@@ -231,6 +232,16 @@ class TriggerService:
                     await self.handle(event)
                 except Exception:  # one bad trigger must not stop the others
                     log.exception("handling %s failed", event.type)
+
+
+def _validate_template(transactions: TransactionService, template: Transaction) -> None:
+    """Validate the template; errors name their field relative to the trigger."""
+    try:
+        transactions.validate(template)
+    except ServiceError as exc:
+        field = exc.context.get("field")
+        context = {**exc.context, "field": f"transaction.{field}" if field else "transaction"}
+        raise type(exc)(f"transaction: {exc.message}", **context) from exc
 
 
 def _decrement(trigger: Trigger) -> int:
