@@ -13,8 +13,8 @@ ID_PATTERN = re.compile(r"^[A-Za-z0-9_.:\-]{1,128}$")
 TOPIC_SAFE_ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 
 
-def check_id(value: object, what: str = "id", *, topic_safe: bool = False) -> str:
-    """``value`` if it is a valid identifier, else :class:`InvalidArgument`."""
+def check_id(value: object, what: str = "id", *, field: str | None = None, topic_safe: bool = False) -> str:
+    """``value`` if it is a valid identifier, else :class:`InvalidArgument` naming ``field``."""
     pattern = TOPIC_SAFE_ID if topic_safe else ID_PATTERN
     if not isinstance(value, str) or not pattern.match(value):
         allowed = (
@@ -22,7 +22,7 @@ def check_id(value: object, what: str = "id", *, topic_safe: bool = False) -> st
         )
         raise InvalidArgument(
             f"invalid {what} {value!r}: {allowed}",
-            field=what,
+            field=field or what,
             value=value,
         )
     return value

@@ -280,8 +280,29 @@ async def _events(client, args: argparse.Namespace) -> int:
 def _event_line(event, *, as_json: bool) -> str:
     if as_json:
         return json.dumps(event.model_dump(mode="json"), separators=(",", ":"), default=str)
-    payload = json.dumps(event.payload, separators=(",", ":"), default=str)
-    return f"{event.timestamp:12.3f} {event.seq:>7} {event.type:<24} {event.source or '-':<12} {payload}"
+    return (
+        f"{event.timestamp:12.3f} {event.seq:>7} {event.type:<24} {event.source or '-':<12} {_summary(event)}"
+    )
+
+
+def _summary(event) -> str:
+    """The payload in short: a transaction or trigger by its id and state, anything else as JSON."""
+    payload = dict(event.payload)
+    tx, trigger = payload.get("transaction"), payload.get("trigger")
+    if isinstance(tx, dict) and "id" in tx:
+        payload.pop("transaction")
+        text = f"{tx['id']} {tx.get('state', '?')} p={tx.get('priority', '?')}{_label(tx.get('label', ''))}"
+        if tx.get("leased"):
+            text += f" leased={','.join(tx['leased'])}"
+        if tx.get("reason"):
+            text += f" reason={tx['reason']!r}"
+    elif isinstance(trigger, dict) and "id" in trigger:
+        payload.pop("trigger")
+        text = f"{trigger['id']} on {trigger.get('event_type', '?')}{_label(trigger.get('label', ''))}"
+    else:
+        return json.dumps(payload, separators=(",", ":"), default=str)
+    rest = json.dumps(payload, separators=(",", ":"), default=str) if payload else ""
+    return f"{text} {rest}".rstrip()
 
 
 # -- estop ----------------------------------------------------------------------

@@ -52,7 +52,10 @@ async def events_socket(websocket: WebSocket) -> None:
     try:
         initial = [t for t in websocket.query_params.get("topics", "").split(",") if t]
         if initial:
-            await connection.change(initial, add=True)
+            try:
+                await connection.change(initial, add=True)
+            except (ValueError, BusError) as exc:  # answered like a bad subscribe message
+                await websocket.send_json({"op": "error", "message": f"topics: {exc}"})
         await connection.run()
     finally:
         connection.close()

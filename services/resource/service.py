@@ -394,7 +394,7 @@ class ResourceService:
         specs = [r if isinstance(r, Resource) else _parse_resource(robot, r) for r in resources]
         seen: set[str] = set()
         for spec in specs:
-            check_id(spec.id, "resource id")
+            check_id(spec.id, "resource id", field="id")
             if spec.robot != robot:
                 raise InvalidArgument(
                     f"resource {spec.id!r} belongs to {spec.robot!r}, not {robot!r}", robot=robot

@@ -40,7 +40,7 @@ def parse_transaction(
     """A validated copy of ``data`` with each task's resource kinds filled in."""
     tx = _model(data)
     if tx.id:
-        check_id(tx.id, "transaction id")
+        check_id(tx.id, "transaction id", field="id")
     if not 0 <= tx.priority <= max_priority:
         raise InvalidPriority(
             f"priority {tx.priority} is outside 0..{max_priority}",

@@ -137,7 +137,7 @@ class TriggerService:
             where = ".".join(str(p) for p in error["loc"]) or "body"
             raise InvalidArgument(f"invalid trigger: {where}: {error['msg']}", errors=exc.errors()) from exc
         if trigger.id:
-            check_id(trigger.id, "trigger id")
+            check_id(trigger.id, "trigger id", field="id")
         if len(trigger.label) > 200:
             raise InvalidArgument("label longer than 200 characters", field="label")
         self._check_event_type(trigger.event_type)
