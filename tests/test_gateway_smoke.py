@@ -6,6 +6,7 @@ import json
 
 import httpx
 import websockets
+
 from conftest import TOKEN
 
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

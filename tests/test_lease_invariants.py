@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+from hypothesis.stateful import initialize, invariant, precondition, rule
 
 from txrobot.services.exceptions import (
     InvalidArgument,
@@ -34,6 +34,8 @@ from txrobot.services.resource import ResourceConfig, ResourceService
 from txrobot.shared.bus import InProcessBus
 from txrobot.shared.clock import ManualClock
 from txrobot.shared.models import Lease, Resource, ResourceState, Sharing
+
+from _machines import AsyncMachine
 
 TIMEOUT = 3.0
 CHECK_INTERVAL = 0.25
@@ -85,25 +87,6 @@ async def snapshot(svc: ResourceService) -> tuple[list[dict], list[dict]]:
     resources = [r.model_dump(mode="json") for r in await svc.list_resources()]
     leases = sorted((lease.model_dump(mode="json") for lease in await svc.leases()), key=str)
     return resources, leases
-
-
-class AsyncMachine(RuleBasedStateMachine):
-    """A state machine whose rules run coroutines on a private event loop."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.loop = asyncio.new_event_loop()
-
-    def run(self, coro: Coroutine[Any, Any, Any]) -> Any:
-        return self.loop.run_until_complete(coro)
-
-    def teardown(self) -> None:
-        pending = asyncio.all_tasks(self.loop)
-        for task in pending:
-            task.cancel()
-        if pending:
-            self.loop.run_until_complete(asyncio.wait(pending))
-        self.loop.close()
 
 
 class LeaseMachine(AsyncMachine):

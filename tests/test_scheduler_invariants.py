@@ -29,7 +29,7 @@ from typing import Any
 import pytest
 from hypothesis import settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+from hypothesis.stateful import initialize, invariant, precondition, rule
 
 from txrobot.services.exceptions import InvalidTransition, StaleLease
 from txrobot.services.resource import ResourceConfig, ResourceService
@@ -47,6 +47,8 @@ from txrobot.shared.models import (
     Transaction,
     TransactionState,
 )
+
+from _machines import AsyncMachine
 
 TIMEOUT = 3.0
 ROBOTS = ("loomo-1", "loomo-2")
@@ -152,25 +154,6 @@ class FakeRobots(TaskDispatcher):
                 if task.kind == "EmergencyStop" and held.epoch < lease.epoch:
                     continue
                 self.violations.append(f"{run_id} and {other_id} both run on {lease.resource_id}")
-
-
-class AsyncMachine(RuleBasedStateMachine):
-    """A state machine whose rules run coroutines on a private event loop."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.loop = asyncio.new_event_loop()
-
-    def run(self, coro: Coroutine[Any, Any, Any]) -> Any:
-        return self.loop.run_until_complete(coro)
-
-    def teardown(self) -> None:
-        pending = asyncio.all_tasks(self.loop)
-        for task in pending:
-            task.cancel()
-        if pending:
-            self.loop.run_until_complete(asyncio.wait(pending))
-        self.loop.close()
 
 
 class SchedulerMachine(AsyncMachine):

@@ -31,19 +31,6 @@ __all__ = ["RobotBridge"]
 
 log = logging.getLogger(__name__)
 
-#: Topic prefixes robots may not publish on: they belong to the services.
-_SYSTEM_PREFIXES = (
-    "resource.",
-    "transaction.",
-    "task.",
-    "trigger.",
-    "parameter.",
-    "robot.",
-    "lease.",
-    "_reply.",
-)
-
-
 def _refusing(method: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[Any]]:
     """Translate service and validation errors into the IDL's ProtocolError."""
 
