@@ -31,6 +31,7 @@ __all__ = ["RobotBridge"]
 
 log = logging.getLogger(__name__)
 
+
 def _refusing(method: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[Any]]:
     """Translate service and validation errors into the IDL's ProtocolError."""
 

@@ -149,10 +149,10 @@ class ResourceService:
         self._last_heartbeat[robot] = now
         await self._publish("robot.registered", robot=robot, resources=[r.id for r in registered])
         for resource in removed:
-            await self._publish("resource.removed", resource=_dump(resource))
+            await self._publish("resource.removed", resource=self._dump(resource))
         for resource in registered:
-            await self._publish("resource.registered", resource=_dump(resource))
-            await self._publish("resource.online", resource=_dump(resource))
+            await self._publish("resource.registered", resource=self._dump(resource))
+            await self._publish("resource.online", resource=self._dump(resource))
         return registered
 
     async def unregister_robot(self, robot: str) -> None:
@@ -162,7 +162,7 @@ class ResourceService:
         self._last_heartbeat.pop(robot, None)
         removed = [self._retire(rid) for rid in ids]
         for resource in removed:
-            await self._publish("resource.removed", resource=_dump(resource))
+            await self._publish("resource.removed", resource=self._dump(resource))
         await self._publish("robot.unregistered", robot=robot)
 
     async def heartbeat(self, robot: str) -> None:
@@ -171,12 +171,11 @@ class ResourceService:
         now = self._clock.now()
         self._last_heartbeat[robot] = now
         revived = []
-        for rid in ids:
+        for rid in ids:  # last_heartbeat is filled in on reads: a beat stays cheap
             resource = self._entries[rid].resource
-            resource.last_heartbeat = now
             if resource.state is ResourceState.OFFLINE:
                 resource.state = ResourceState.ONLINE
-                revived.append(_dump(resource))
+                revived.append(self._dump(resource))
         for payload in revived:
             await self._publish("resource.online", resource=payload)
 
@@ -198,7 +197,7 @@ class ResourceService:
                     resource.state = ResourceState.OFFLINE
                     gone.append(resource)
         for resource in gone:
-            await self._publish("resource.offline", resource=_dump(resource))
+            await self._publish("resource.offline", resource=self._dump(resource))
         return [r.id for r in gone]
 
     # -- queries ---------------------------------------------------------
@@ -206,7 +205,11 @@ class ResourceService:
     async def list_resources(self, robot: str | None = None) -> list[Resource]:
         """Every resource (of ``robot`` if given), as copies."""
         ids = self._robot_ids(robot) if robot is not None else list(self._entries)
-        return [self._entries[rid].resource.model_copy(deep=True) for rid in ids]
+        return [self._copy(self._entries[rid].resource, deep=True) for rid in ids]
+
+    async def states(self, resource_ids: Iterable[str]) -> dict[str, ResourceState | None]:
+        """The state of each resource (``None`` for one that no longer exists)."""
+        return {rid: e.resource.state if (e := self._entries.get(rid)) else None for rid in resource_ids}
 
     async def snapshot(self) -> tuple[list[Resource], list[Lease]]:
         """Every resource and lease as shallow copies: a cheap read for schedulers.
@@ -214,13 +217,13 @@ class ResourceService:
         The copies' list fields are shared with the service; treat them as
         read-only (assign new lists instead of changing them in place).
         """
-        resources = [entry.resource.model_copy() for entry in self._entries.values()]
+        resources = [self._copy(entry.resource) for entry in self._entries.values()]
         leases = [lease.model_copy() for entry in self._entries.values() for lease in entry.leases.values()]
         return resources, leases
 
     async def get(self, resource_id: str) -> Resource:
         """One resource, as a copy."""
-        return self._entry(resource_id).resource.model_copy(deep=True)
+        return self._copy(self._entry(resource_id).resource, deep=True)
 
     async def robots(self) -> dict[str, list[str]]:
         """Robot id -> its resource ids."""
@@ -333,6 +336,13 @@ class ResourceService:
             )
 
     # -- internals -------------------------------------------------------
+
+    def _copy(self, resource: Resource, *, deep: bool = False) -> Resource:
+        beat = self._last_heartbeat.get(resource.robot, resource.last_heartbeat)
+        return resource.model_copy(deep=deep, update={"last_heartbeat": beat})
+
+    def _dump(self, resource: Resource) -> dict[str, Any]:
+        return self._copy(resource).model_dump(mode="json")
 
     def _retire(self, resource_id: str) -> Resource:
         resource = self._entries.pop(resource_id).resource
@@ -453,7 +463,3 @@ def _unique(resource_ids: Iterable[str]) -> list[str]:
     if isinstance(resource_ids, str):
         raise InvalidArgument("resource ids must be a list, not a string", resource_ids=resource_ids)
     return list(dict.fromkeys(resource_ids))
-
-
-def _dump(resource: Resource) -> dict[str, Any]:
-    return resource.model_dump(mode="json")

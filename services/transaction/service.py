@@ -99,6 +99,7 @@ class TransactionService:
         self._records: dict[str, Record] = {}
         self._queue: list[Record] = []
         self._cleaning: set[Record] = set()
+        self._unsettled: dict[str, Record] = {}
         self._settling: set[Record] = set()
         self._history: deque[str] = deque()
         self._order = itertools.count(1)
@@ -159,6 +160,7 @@ class TransactionService:
         tx.created_at = self._clock.now()
         record = self._new_record(tx)
         self._records[tx.id] = record
+        self._unsettled[tx.id] = record
         if record.emergency:
             await self._publish(record)
             await self._emergency(record)
@@ -217,11 +219,12 @@ class TransactionService:
         async with self._tick_lock:
             if self._cleaning:
                 return
-            alive = {r.id for r in self._records.values() if not r.settled.is_set()}
-            await self._resources.reclaim(alive, scope=self._records.keys())
-            view = ResourceView.build(*await self._resources.snapshot())
-            if await self._abort_offline(view):
+            await self._resources.reclaim(self._unsettled.keys(), scope=self._records.keys())
+            if await self._abort_offline():
                 return
+            if not self._queue:
+                return
+            view = ResourceView.build(*await self._resources.snapshot())
             failed: set[tuple] = set()
             for record in list(self._queue):
                 if record.signature in failed or record.state is not TransactionState.QUEUED:
@@ -275,14 +278,14 @@ class TransactionService:
             task = asyncio.get_running_loop().create_task(self._settle(record))
             task.add_done_callback(lambda _t: self._settling.discard(record))
 
-    async def _abort_offline(self, view: ResourceView) -> bool:
+    async def _abort_offline(self) -> bool:
+        running = [r for r in self._unsettled.values() if r.state is TransactionState.RUNNING]
+        if not running:
+            return False
+        states = await self._resources.states({rid for r in running for rid in r.leases})
         aborted = False
-        for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
-            lost = [
-                rid
-                for rid in record.leases
-                if rid not in view.resources or view.resources[rid].state is not ResourceState.ONLINE
-            ]
+        for record in running:
+            lost = [rid for rid in record.leases if states.get(rid) is not ResourceState.ONLINE]
             if lost:
                 for rid in lost:
                     self._dispatcher.robot_lost(record.robots.get(rid, ""))
@@ -423,6 +426,7 @@ class TransactionService:
         if publish:
             await self._publish(record)
         record.settled.set()
+        self._unsettled.pop(record.id, None)
         self._history.append(record.id)
         while len(self._history) > self.config.history:
             self._records.pop(self._history.popleft(), None)
@@ -492,7 +496,7 @@ class TransactionService:
         if event.type in ("resource.offline", "resource.removed"):
             rid = event.payload["resource"]["id"]
             self._dispatcher.robot_lost(event.payload["resource"]["robot"])
-            for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
+            for record in [r for r in self._unsettled.values() if r.state is TransactionState.RUNNING]:
                 if rid in record.leases:
                     await self._abort(record, f"resource {rid!r} went offline", call="resource offline")
         elif event.type == "lease.displaced":

@@ -143,9 +143,9 @@ class TriggerService:
         self._check_event_type(trigger.event_type)
         check_filter(trigger.filter)
         if trigger.mode is TriggerMode.REPEAT and trigger.remaining < 1:
-            raise InvalidArgument("a repeating trigger needs remaining >= 1", remaining=trigger.remaining)
+            raise InvalidArgument("a repeating trigger needs remaining >= 1", field="remaining")
         if trigger.transaction is None and not has_action:
-            raise InvalidArgument("a trigger needs a transaction (or a Python action)", trigger=trigger.id)
+            raise InvalidArgument("a trigger needs a transaction (or a Python action)", field="transaction")
         if trigger.transaction is not None:
             _validate_template(self._transactions, trigger.transaction)
         return trigger
