@@ -1,0 +1,196 @@
+"""The intermediate vocabulary the LLM writes (thesis §4.1, default system prompt §5.2.1).
+
+A response is a JSON list of entries::
+
+    [{"Direct": {"instructions": [INSTRUCTION, ...]}},
+     {"EventBased": {"event": EVENT, "instructions": [INSTRUCTION, ...]}}]
+
+Instructions::
+
+    "StartingEmergencyStop"
+    {"LoomoDrivesTo": {"LocalCoordinateInCm": {"x": INT, "y": INT}}}
+    {"LoomoDrivesTo": {"GlobalCoordinateInCm": {"x": INT, "y": INT}}}
+    {"LoomoDrivesTo": {"NamedLocation": STRING}}
+    {"LoomoRotates": INT}                                   (degrees, positive = left)
+    {"LoomoSetsHeadRotationPitchYaw": {"pitch": INT, "yaw": INT}}
+    {"LoomoSpeaks": STRING}
+    {"LoomoWaitsForUserResponse": "yes" | "no"}
+
+Events: ``"DangerousStateDetected"``, ``"LoomoBadUserResponseReceived"``,
+``"PersonDetected"``, ``{"Topic": STRING}``.
+
+These pydantic models are the one definition: the JSON schema given to the
+LLM (and to guided generation) is generated from them (:func:`response_schema`),
+and the evaluation set, the metric and the translation to tasks all use them.
+Every list is non-empty (an untuned model otherwise answers ``[]``).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, RootModel
+
+__all__ = [
+    "EMERGENCY_STOP",
+    "SIMPLE_EVENTS",
+    "Coordinate",
+    "Direct",
+    "DirectBody",
+    "Entry",
+    "Event",
+    "EventBased",
+    "EventBasedBody",
+    "GlobalCoordinateInCm",
+    "HeadRotation",
+    "Instruction",
+    "LocalCoordinateInCm",
+    "LoomoDrivesTo",
+    "LoomoRotates",
+    "LoomoSetsHeadRotationPitchYaw",
+    "LoomoSpeaks",
+    "LoomoWaitsForUserResponse",
+    "NamedLocation",
+    "Response",
+    "TopicEvent",
+    "response_schema",
+]
+
+EMERGENCY_STOP = "StartingEmergencyStop"
+SIMPLE_EVENTS = ("DangerousStateDetected", "LoomoBadUserResponseReceived", "PersonDetected")
+
+Text = Annotated[str, Field(min_length=1)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Coordinate(_Strict):
+    """Centimetres: local (x forward, y left of the robot) or global (map frame)."""
+
+    x: int
+    y: int
+
+
+class LocalCoordinateInCm(_Strict):
+    """A point relative to the robot."""
+
+    LocalCoordinateInCm: Coordinate
+
+
+class GlobalCoordinateInCm(_Strict):
+    """A point in the map frame."""
+
+    GlobalCoordinateInCm: Coordinate
+
+
+class NamedLocation(_Strict):
+    """A named location of the map (parameter ``map.locations``)."""
+
+    NamedLocation: Text
+
+
+DriveTarget = LocalCoordinateInCm | GlobalCoordinateInCm | NamedLocation
+
+
+class LoomoDrivesTo(_Strict):
+    """Drive to a target."""
+
+    LoomoDrivesTo: DriveTarget
+
+
+class LoomoRotates(_Strict):
+    """Rotate the base by degrees; positive turns left, negative right."""
+
+    LoomoRotates: int
+
+
+class HeadRotation(_Strict):
+    """Head angles in degrees: pitch up positive, yaw left positive."""
+
+    pitch: int
+    yaw: int
+
+
+class LoomoSetsHeadRotationPitchYaw(_Strict):
+    """Turn the head to a pitch and yaw."""
+
+    LoomoSetsHeadRotationPitchYaw: HeadRotation
+
+
+class LoomoSpeaks(_Strict):
+    """Say a text."""
+
+    LoomoSpeaks: Text
+
+
+class LoomoWaitsForUserResponse(_Strict):
+    """Wait for the user's answer; another answer or none raises LoomoBadUserResponseReceived."""
+
+    LoomoWaitsForUserResponse: Literal["yes", "no"]
+
+
+Instruction = (
+    Literal["StartingEmergencyStop"]
+    | LoomoDrivesTo
+    | LoomoRotates
+    | LoomoSetsHeadRotationPitchYaw
+    | LoomoSpeaks
+    | LoomoWaitsForUserResponse
+)
+
+
+class TopicEvent(_Strict):
+    """An event on a named topic."""
+
+    Topic: Text
+
+
+Event = Literal["DangerousStateDetected", "LoomoBadUserResponseReceived", "PersonDetected"] | TopicEvent
+
+Instructions = Annotated[list[Instruction], Field(min_length=1)]
+
+
+class DirectBody(_Strict):
+    """Instructions to run now, in sequence."""
+
+    instructions: Instructions
+
+
+class Direct(_Strict):
+    """A direct instruction list (all Direct lists of a response run in parallel)."""
+
+    Direct: DirectBody
+
+
+class EventBasedBody(_Strict):
+    """Instructions to run when the event happens."""
+
+    event: Event
+    instructions: Instructions
+
+
+class EventBased(_Strict):
+    """An instruction list triggered by an event."""
+
+    EventBased: EventBasedBody
+
+
+Entry = Direct | EventBased
+
+
+class Response(RootModel[Annotated[list[Entry], Field(min_length=1)]]):
+    """One LLM answer: a non-empty list of Direct and EventBased entries."""
+
+    model_config = ConfigDict(frozen=True)
+
+    @property
+    def entries(self) -> list[Entry]:
+        """The entries, in order."""
+        return self.root
+
+
+def response_schema() -> dict[str, Any]:
+    """The JSON schema of a response, for the system prompt and guided generation."""
+    return Response.model_json_schema()
