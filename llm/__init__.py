@@ -1,5 +1,6 @@
-"""The LLM interface: the instruction vocabulary and the evaluation metric (more with the LLM issue)."""
+"""The LLM interface: vocabulary, parsing and checks, translation to tasks, sentences, metric."""
 
+from .exceptions import InvalidResponse, LLMError, NotJSON, OutOfRange, SchemaViolation, UnknownLocation
 from .metric import (
     instruction_similarity,
     list_compatibility,
@@ -8,15 +9,32 @@ from .metric import (
     score,
     sequence_similarity,
 )
+from .parsing import Environment, check_response, parse_response
+from .sentences import describe, instruction_sentence
+from .translation import TASK_TABLE, Translation, translate
 from .vocabulary import Response, response_schema
 
 __all__ = [
+    "TASK_TABLE",
+    "Environment",
+    "InvalidResponse",
+    "LLMError",
+    "NotJSON",
+    "OutOfRange",
     "Response",
+    "SchemaViolation",
+    "Translation",
+    "UnknownLocation",
+    "check_response",
+    "describe",
+    "instruction_sentence",
     "instruction_similarity",
     "list_compatibility",
     "list_similarity",
-    "response_similarity",
+    "parse_response",
     "response_schema",
+    "response_similarity",
     "score",
     "sequence_similarity",
+    "translate",
 ]

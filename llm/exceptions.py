@@ -1,0 +1,46 @@
+"""Errors of the LLM interface.
+
+Hierarchy::
+
+    LLMError
+    └── InvalidResponse        an LLM answer that must not run (``reason`` says why)
+        ├── NotJSON            not a JSON document (prose, markdown fences, truncated)
+        ├── SchemaViolation    JSON, but not the vocabulary
+        ├── UnknownLocation    a NamedLocation the map does not have
+        └── OutOfRange         a value outside what the robot can do
+"""
+
+from __future__ import annotations
+
+__all__ = ["InvalidResponse", "LLMError", "NotJSON", "OutOfRange", "SchemaViolation", "UnknownLocation"]
+
+
+class LLMError(Exception):
+    """Base of LLM-interface errors; keyword arguments are kept as attributes."""
+
+    def __init__(self, message: str, **context: object) -> None:
+        super().__init__(message)
+        self.reason = message
+        self.context = context
+        for key, value in context.items():
+            setattr(self, key, value)
+
+
+class InvalidResponse(LLMError):
+    """The answer is rejected; it is never executed."""
+
+
+class NotJSON(InvalidResponse):
+    """The answer is not a JSON document."""
+
+
+class SchemaViolation(InvalidResponse):
+    """The answer is JSON but not the vocabulary."""
+
+
+class UnknownLocation(InvalidResponse):
+    """A named location the map does not have."""
+
+
+class OutOfRange(InvalidResponse):
+    """A value the robot cannot carry out."""
