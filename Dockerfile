@@ -21,6 +21,7 @@ COPY idl ./idl
 COPY shared ./shared
 COPY services ./services
 COPY twin ./twin
+COPY llm ./llm
 RUN pip install . \
     && cd / \
     && rm -rf /tmp/txrobot-src
