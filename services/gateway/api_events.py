@@ -27,7 +27,11 @@ def check_publishable(catalogue: Catalogue, event_type: str, payload: Any, max_b
         raise UnknownEventType(f"clients may not publish {event_type!r} (allowed: {known})", field="type")
     if not isinstance(payload, dict):
         raise InvalidArgument("payload must be a JSON object", field="payload")
-    if len(json.dumps(payload)) > max_bytes:
+    try:
+        size = len(json.dumps(payload, allow_nan=False))
+    except ValueError as exc:  # NaN and Infinity are not JSON; subscribers could not parse them
+        raise InvalidArgument(f"payload is not strict JSON: {exc}", field="payload") from exc
+    if size > max_bytes:
         raise InvalidArgument(f"payload over {max_bytes} bytes", field="payload")
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import json
 import logging
 from collections.abc import Awaitable, Callable
 from typing import Any
@@ -192,6 +193,7 @@ class RobotBridge:
         parsed = thrift_to_model(event)
         if not self._catalogue.is_publishable(parsed.type):
             raise UnknownEventType(f"robots may not publish {parsed.type!r}", event_type=parsed.type)
+        json.dumps(parsed.payload, allow_nan=False)  # ValueError (refused) for NaN or Infinity
         await self._bus.publish(parsed.type, {**parsed.payload, "robot": robot}, source=robot)
 
     @_refusing

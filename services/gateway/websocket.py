@@ -112,9 +112,13 @@ class _Connection:
 
     async def _receive(self) -> None:
         while True:
-            text = await self.ws.receive_text()
+            message = await self.ws.receive()
+            if message["type"] == "websocket.disconnect":
+                raise WebSocketDisconnect(message.get("code", 1000))
             try:
-                await self._handle(json.loads(text))
+                if message.get("text") is None:
+                    raise ValueError("messages must be text frames holding JSON")
+                await self._handle(json.loads(message["text"]))
             except (ValueError, TypeError, KeyError, ServiceError, BusError) as exc:
                 await self.ws.send_json({"op": "error", "message": str(exc)})
 
