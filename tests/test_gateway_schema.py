@@ -1,0 +1,197 @@
+"""Schemathesis against the gateway's own OpenAPI schema: no 5xx, and every response matches the schema.
+
+The schema is the app's (``create_app(...).openapi()``); the requests go over loopback to the real server
+(uvicorn + a started control plane with one simulated Loomo), which runs in a background thread with its
+own event loop because schemathesis' parametrized tests are synchronous. Every operation is exercised
+with the bearer token and without it (then mutating calls must answer a documented 401).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import tempfile
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import requests
+import schemathesis
+from hypothesis import HealthCheck, settings
+from schemathesis.checks import not_a_server_error
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
+
+from txrobot.services.gateway import Gateway, GatewayConfig, create_app
+from txrobot.system import ControlPlane
+from txrobot.twin import FakeLoomo
+
+from conftest import TIME_SCALE, TOKEN, fast_config
+
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+]
+#: The schema as the app publishes it (it does not depend on the plane the app serves).
+SCHEMA = schemathesis.openapi.from_dict(create_app(None, TOKEN, GatewayConfig(token=TOKEN)).openapi())  # type: ignore[arg-type]
+FUZZ = settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large],
+    derandomize=True,
+    database=None,
+)
+
+
+class BackgroundGateway:
+    """A control plane with one simulated Loomo and the real gateway, on a loop in their own thread."""
+
+    def __init__(self, state_dir: Path) -> None:
+        self.state_dir = state_dir
+        self.url = ""
+        self.errors: list[BaseException] = []
+        self._ready = threading.Event()
+        self._loop = asyncio.new_event_loop()
+        self._stop: asyncio.Event | None = None
+        self._thread = threading.Thread(target=self._run, name="schema-gateway", daemon=True)
+
+    def __enter__(self) -> BackgroundGateway:
+        self._thread.start()
+        if not self._ready.wait(15) or not self.url:
+            raise RuntimeError(f"the background gateway did not start: {self.errors}")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(15)
+
+    def _run(self) -> None:
+        asyncio.set_event_loop(self._loop)
+        try:
+            self._loop.run_until_complete(self._serve())
+        except BaseException as exc:
+            self.errors.append(exc)
+        finally:
+            self._ready.set()
+            self._loop.close()
+
+    async def _serve(self) -> None:
+        self._stop = asyncio.Event()
+        async with ControlPlane(config=fast_config()) as plane:
+            self.plane = plane
+            node = FakeLoomo("loomo-1", locations=lambda: plane.world.locations, time_scale=TIME_SCALE)
+            await plane.add_robot(node)
+            config = GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=self.state_dir)
+            async with Gateway(plane, config) as gateway:
+                self.url = gateway.url
+                self._ready.set()
+                await self._stop.wait()
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[BackgroundGateway]:
+    with tempfile.TemporaryDirectory() as state_dir, BackgroundGateway(Path(state_dir)) as background:
+        yield background
+    assert not background.errors, background.errors
+
+
+@pytest.fixture(scope="module")
+def session() -> Iterator[requests.Session]:
+    with requests.Session() as http:
+        yield http
+
+
+@pytest.fixture(autouse=True)
+def _no_unexpected_errors(caplog) -> Iterator[None]:
+    """The server logs every unhandled exception (500s and websocket crashes alike)."""
+    caplog.set_level(logging.ERROR, logger="txrobot")
+    yield
+    unexpected = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert not unexpected, [r.getMessage() for r in unexpected]
+
+
+@SCHEMA.parametrize()
+@FUZZ
+def test_authorized_calls_conform_to_the_schema(case, server, session):
+    response = case.call_and_validate(
+        base_url=server.url, session=session, headers=AUTH, checks=CHECKS, timeout=10
+    )
+    assert response.status_code != 401, response.text
+
+
+@SCHEMA.parametrize()
+@settings(FUZZ, max_examples=15)
+def test_unauthorized_calls_conform_to_the_schema(case, server, session):
+    response = case.call_and_validate(base_url=server.url, session=session, checks=CHECKS, timeout=10)
+    if case.operation.method.upper() == "GET":
+        return
+    assert not 200 <= response.status_code < 300, "a mutating call succeeded without the token"
+    if case.method.upper() != case.operation.method.upper():
+        assert response.status_code == 405, response.text  # the coverage phase tries other methods
+    elif response.status_code == 422:
+        # FastAPI parses the body before the token dependency runs: only an unparsable body gets that far.
+        error = response.json()["error"]
+        assert error["type"] == "ValidationError" and error["field"].split(".")[0] == "body", error
+        assert "json decode error" in error["message"].lower() or "parsing the body" in error["message"], (
+            error
+        )
+    else:
+        assert response.status_code == 401, response.text
+
+
+def test_a_body_that_is_not_utf8_gets_a_documented_error(server, session):
+    response = session.post(
+        f"{server.url}/transactions",
+        data=b'{"label": "\xc3\x28", "task_lists": []}',
+        headers={**AUTH, "content-type": "application/json"},
+        timeout=10,
+    )
+    documented = SCHEMA["/transactions"]["POST"].definition.raw["responses"]
+    assert str(response.status_code) in documented, response.text
+    assert response.status_code == 422
+    assert response.json()["error"]["type"] == "ValidationError"
+    assert response.json()["error"]["field"] == "body"
+
+
+def test_a_405_lists_every_allowed_method(server, session):
+    for path, allowed in (("/transactions", {"GET", "POST"}), ("/triggers/trigger-1", {"GET", "DELETE"})):
+        response = session.request("PATCH", f"{server.url}{path}", timeout=10)
+        assert response.status_code == 405
+        assert {m.strip() for m in response.headers["allow"].split(",")} == allowed, response.headers["allow"]
+
+
+def test_the_schema_covers_every_operation():
+    operations = {
+        (op.method.upper(), op.path) for op in (result.ok() for result in SCHEMA.get_all_operations())
+    }
+    assert {
+        ("GET", "/health"),
+        ("GET", "/transactions"),
+        ("POST", "/transactions"),
+        ("GET", "/transactions/{transaction_id}"),
+        ("DELETE", "/transactions/{transaction_id}"),
+        ("POST", "/transactions/{transaction_id}/abort"),
+        ("POST", "/estop"),
+        ("GET", "/triggers"),
+        ("POST", "/triggers"),
+        ("GET", "/triggers/{trigger_id}"),
+        ("DELETE", "/triggers/{trigger_id}"),
+        ("GET", "/parameters"),
+        ("GET", "/parameters/{name}"),
+        ("PUT", "/parameters/{name}"),
+        ("POST", "/events"),
+        ("GET", "/resources"),
+        ("GET", "/resources/{resource_id}"),
+        ("GET", "/robots"),
+        ("GET", "/robots/{robot}"),
+    } == operations
