@@ -89,12 +89,12 @@ class ThriftClient:
         """Call ``method``; connection errors close the connection and propagate."""
         async with self._lock:
             try:
-                if self._client is None:
-                    self._client = await asyncio.wait_for(
-                        make_client(self._service, self.host, self.port, timeout=int(self.timeout * 1000)),
-                        self.timeout,
-                    )
-                return await asyncio.wait_for(getattr(self._client, method)(*args), self.timeout)
+                async with asyncio.timeout(self.timeout):  # unlike wait_for, never loses a cancellation
+                    if self._client is None:
+                        self._client = await make_client(
+                            self._service, self.host, self.port, timeout=int(self.timeout * 1000)
+                        )
+                    return await getattr(self._client, method)(*args)
             except (*CONNECTION_ERRORS, TimeoutError):
                 self._drop()
                 raise

@@ -338,12 +338,6 @@ BAD_TRIGGERS += [
         "InvalidTemplate",
         ("$event.",),
         id=f"malformed-reference-{name}",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="BUG: a malformed '$event.' reference (empty path or segment) is accepted at registration "
-            "and can only fail when the trigger fires (services/trigger/service.py TriggerService._parse "
-            "checks filters, never the template's references)",
-        ),
     )
     for name, text in (("empty-path", "$event."), ("empty-segment", "$event.a..b"))
 ]
@@ -371,22 +365,12 @@ FIELD_CASES = [
         {"priority": 101, "task_lists": TALK},
         "priority",
         id="priority-101",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="BUG: InvalidPriority is raised without field= (services/transaction/_validation.py, "
-            "parse_transaction), so the error's field is null",
-        ),
     ),
     pytest.param(
         "/transactions",
         {"task_lists": TALK * 17},
         "task_lists",
         id="17-task-lists",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="BUG: 'at most 16 task lists' is raised without field= "
-            "(services/transaction/_validation.py, _check_shape)",
-        ),
     ),
     pytest.param(
         "/transactions",
@@ -411,22 +395,12 @@ FIELD_CASES = [
         {"event_type": "PersonFall", "transaction": {"priority": 500, "task_lists": TALK}},
         "transaction.priority",
         id="trigger-template-priority",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="BUG: InvalidPriority carries no field, so a trigger template's bad priority is only "
-            "blamed on 'transaction' (services/transaction/_validation.py, parse_transaction)",
-        ),
     ),
     pytest.param(
         "/transactions",
         {"task_lists": [{"tasks": [{"kind": "Wait", "parameters": {"seconds": -1}}]}]},
-        "task_lists.0.tasks.0",
+        "task_lists.0.tasks.0.parameters.seconds",
         id="wait-seconds",
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="BUG: 'Wait needs seconds between 0 and 3600' is raised without field= "
-            "(services/transaction/_validation.py, _fill_task)",
-        ),
     ),
     pytest.param(
         "/triggers",

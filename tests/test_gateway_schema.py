@@ -136,16 +136,11 @@ def test_unauthorized_calls_conform_to_the_schema(case, server, session):
     if case.operation.method.upper() == "GET":
         return
     assert not 200 <= response.status_code < 300, "a mutating call succeeded without the token"
-    if case.method.upper() != case.operation.method.upper():
+    read_only = case.method.upper() in ("GET", "HEAD", "OPTIONS")
+    if read_only and case.method.upper() != case.operation.method.upper():
         assert response.status_code == 405, response.text  # the coverage phase tries other methods
-    elif response.status_code == 422:
-        # FastAPI parses the body before the token dependency runs: only an unparsable body gets that far.
-        error = response.json()["error"]
-        assert error["type"] == "ValidationError" and error["field"].split(".")[0] == "body", error
-        assert "json decode error" in error["message"].lower() or "parsing the body" in error["message"], (
-            error
-        )
     else:
+        # The token is checked before the body is read (TokenGate), so every other call is a 401.
         assert response.status_code == 401, response.text
 
 
@@ -165,7 +160,7 @@ def test_a_body_that_is_not_utf8_gets_a_documented_error(server, session):
 
 def test_a_405_lists_every_allowed_method(server, session):
     for path, allowed in (("/transactions", {"GET", "POST"}), ("/triggers/trigger-1", {"GET", "DELETE"})):
-        response = session.request("PATCH", f"{server.url}{path}", timeout=10)
+        response = session.request("PATCH", f"{server.url}{path}", headers=AUTH, timeout=10)
         assert response.status_code == 405
         assert {m.strip() for m in response.headers["allow"].split(",")} == allowed, response.headers["allow"]
 

@@ -14,7 +14,7 @@ from txrobot import __version__
 from . import api_events, api_parameters, api_resources, api_transactions, api_triggers
 from ._deps import plane_of
 from ._errors import install_error_handlers
-from ._limits import BodyLimit
+from ._limits import BodyLimit, TokenGate
 from .config import GatewayConfig
 from .schemas import Health
 from .websocket import events_socket
@@ -43,6 +43,7 @@ def create_app(
     app.state.robot_port = robot_port
     install_error_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=config.max_body_bytes)
+    app.add_middleware(TokenGate, token=token)  # added last, so it runs first
     for module in (api_resources, api_transactions, api_triggers, api_parameters, api_events):
         app.include_router(module.router)
     app.add_api_websocket_route("/ws", events_socket)

@@ -58,17 +58,20 @@ class _Session:
         self._bus = bus
         commands = bus.subscribe(f"robot.{robot}.task.*", maxsize=4096, owner=None)
         leases = bus.subscribe("resource.leased", maxsize=65536, owner=None)
+        self._subscriptions = (commands, leases)
         self._tasks = [
             asyncio.create_task(self._serve(commands, self._on_command), name=f"bridge-{robot}-commands"),
             asyncio.create_task(self._serve(leases, self._on_leased), name=f"bridge-{robot}-fence"),
         ]
 
     async def close(self) -> None:
+        # Closing the subscriptions ends the loops even if a cancellation is lost
+        # (Python 3.11's wait_for can swallow one that races a completing call).
+        for subscription in self._subscriptions:
+            subscription.close()
         for task in self._tasks:
             task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+        await asyncio.wait(self._tasks, timeout=2)
         self.client.close()
 
     async def _on_command(self, event: Event) -> None:

@@ -106,7 +106,10 @@ class _Connection:
             async for event in self.sub:
                 await self.ws.send_text(_event_json(event))
         except SubscriptionOverflow:
-            await self.ws.close(code=1013, reason=f"too slow: over {self.sub.maxsize} events queued")
+            # A client that reads nothing cannot take the close frame either: don't wait for it.
+            with contextlib.suppress(TimeoutError, RuntimeError):
+                async with asyncio.timeout(1.0):
+                    await self.ws.close(code=1013, reason=f"too slow: over {self.sub.maxsize} events queued")
         except SubscriptionClosed:
             return
 

@@ -44,6 +44,7 @@ def parse_transaction(
     if not 0 <= tx.priority <= max_priority:
         raise InvalidPriority(
             f"priority {tx.priority} is outside 0..{max_priority}",
+            field="priority",
             priority=tx.priority,
             max_priority=max_priority,
         )
@@ -77,9 +78,7 @@ def _check_shape(tx: Transaction) -> None:
     if not tx.task_lists:
         raise EmptyTransaction("a transaction needs at least one task list", field="task_lists")
     if len(tx.task_lists) > MAX_TASK_LISTS:
-        raise InvalidArgument(
-            f"at most {MAX_TASK_LISTS} task lists per transaction", count=len(tx.task_lists)
-        )
+        raise InvalidArgument(f"at most {MAX_TASK_LISTS} task lists per transaction", field="task_lists")
     for index, task_list in enumerate(tx.task_lists):
         if not task_list.tasks:
             raise EmptyTransaction(f"task_lists[{index}] has no tasks", field=f"task_lists.{index}.tasks")
@@ -124,7 +123,8 @@ def _fill_task(task: Any, catalogue: Catalogue, *, where: str) -> None:
             or not 0 <= seconds <= MAX_WAIT_SECONDS
         ):
             raise InvalidArgument(
-                f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}", kind="Wait"
+                f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}",
+                field=f"{where}.parameters.seconds",
             )
 
 

@@ -7,7 +7,7 @@ from typing import Any
 
 from txrobot.services.exceptions import InvalidTemplate
 
-__all__ = ["EVENT_PREFIX", "check_filter", "lookup", "matches_filter", "substitute"]
+__all__ = ["EVENT_PREFIX", "check_filter", "check_references", "lookup", "matches_filter", "substitute"]
 
 EVENT_PREFIX = "$event."
 _MISSING = object()
@@ -24,6 +24,22 @@ def check_filter(filter_: Mapping[str, Any]) -> None:
             raise InvalidTemplate(
                 f"filter {path!r} must be a scalar or a list of scalars", field="filter", path=path
             )
+
+
+def check_references(value: Any, where: str = "parameters") -> None:
+    """Raise :class:`InvalidTemplate` for a ``"$event.PATH"`` whose path is empty or has an empty segment."""
+    if isinstance(value, str) and value.startswith(EVENT_PREFIX):
+        path = value[len(EVENT_PREFIX) :]
+        if not path or any(not part for part in path.split(".")):
+            raise InvalidTemplate(
+                f"invalid event reference {value!r} in {where}", field=where, reference=value
+            )
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            check_references(item, f"{where}.{key}")
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            check_references(item, f"{where}.{index}")
 
 
 def lookup(payload: Mapping[str, Any], path: str) -> Any:

@@ -33,7 +33,7 @@ from txrobot.shared.bus import Bus, InvalidTopic, SubscriptionClosed, matches, v
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.models import Event, Transaction, TransactionState, Trigger, TriggerMode
 
-from ._template import check_filter, matches_filter, substitute
+from ._template import check_filter, check_references, matches_filter, substitute
 
 __all__ = ["TriggerAction", "TriggerService"]
 
@@ -147,6 +147,10 @@ class TriggerService:
         if trigger.transaction is None and not has_action:
             raise InvalidArgument("a trigger needs a transaction (or a Python action)", field="transaction")
         if trigger.transaction is not None:
+            for index, task_list in enumerate(trigger.transaction.task_lists):
+                for position, task in enumerate(task_list.tasks):
+                    where = f"transaction.task_lists.{index}.tasks.{position}.parameters"
+                    check_references(task.parameters, where)
             _validate_template(self._transactions, trigger.transaction)
         return trigger
 
