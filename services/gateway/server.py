@@ -57,6 +57,8 @@ class Gateway:
             lifespan="off",
             ws_max_size=self.config.ws_max_message_bytes,
             ws_ping_interval=20.0,
+            # Open websockets would otherwise hold a shutdown (Ctrl-C) for as long as they stay open.
+            timeout_graceful_shutdown=2,
         )
         self._server = uvicorn.Server(uv_config)
         self._server.install_signal_handlers = lambda: None  # the caller owns the signals
