@@ -136,7 +136,9 @@ class TransactionService:
         for record in [r for r in self._records.values() if r.state is TransactionState.RUNNING]:
             await self._abort(record, "the transaction service stopped", call="stop")
         for record in list(self._cleaning):
-            await record.settled.wait()
+            with contextlib.suppress(TimeoutError):  # a robot that never confirms must not hold the shutdown
+                async with asyncio.timeout(5):
+                    await record.settled.wait()
         await self._dispatcher.stop()
 
     def request_tick(self) -> None:
