@@ -30,8 +30,14 @@ async def test_figure_3_6_patrol_greet_fall_help_then_patrol_resumes(plane, add_
     # A detected person is greeted while the patrol keeps the base.
     await link.publish("PersonDetected", {"person": "visitor"})
     await eventually(lambda: "Hello! Nice to see you." in loomo.said)
-    running = await plane.transactions.list(TransactionState.RUNNING)
-    assert [tx.label for tx in running] == ["patrol"]
+
+    async def only_the_patrol_runs():
+        # Regression (flaky CI): the greeting's transaction may still be finishing after it spoke.
+        return [tx.label for tx in await plane.transactions.list(TransactionState.RUNNING)] == ["patrol"]
+
+    await eventually(only_the_patrol_runs)
+    greet = [tx for tx in await plane.transactions.list() if tx.label == "greet"]
+    assert [tx.state for tx in greet] == [TransactionState.FINISHED]
 
     # A fall preempts the patrol: drive there, talk, wait; nobody answers -> help.
     await plane.bus.publish("PersonFall", {"x_cm": 700.0, "y_cm": 300.0}, source="fall-camera")
