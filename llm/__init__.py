@@ -10,11 +10,13 @@ from .metric import (
     sequence_similarity,
 )
 from .parsing import Environment, check_response, parse_response
+from .prompts import PROMPTS, system_prompt
 from .sentences import describe, instruction_sentence
 from .translation import TASK_TABLE, Translation, translate
 from .vocabulary import Response, response_schema
 
 __all__ = [
+    "PROMPTS",
     "TASK_TABLE",
     "Environment",
     "InvalidResponse",
@@ -36,5 +38,6 @@ __all__ = [
     "response_similarity",
     "score",
     "sequence_similarity",
+    "system_prompt",
     "translate",
 ]

@@ -1,0 +1,36 @@
+"""System prompts (thesis §5.2.1): the default prompt and its markdown variant.
+
+The prompt texts live in ``llm/prompts/*.md``; :func:`system_prompt` fills in
+the map's named locations and appends the JSON schema generated from the
+vocabulary and the closing instruction the thesis added, so the schema in a
+prompt can never drift from the models.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from importlib import resources
+
+from .vocabulary import response_schema
+
+__all__ = ["PROMPTS", "SCHEMA_FOOTER", "system_prompt"]
+
+#: Available prompt variants.
+PROMPTS = ("default", "markdown")
+
+SCHEMA_FOOTER = (
+    "ONLY give a response in the mentioned JSON format, no additional text and only exactly one response. "
+    "Do NOT add ```json and ``` around the response."
+)
+
+
+def system_prompt(name: str = "default", *, locations: Iterable[str] = ()) -> str:
+    """The system prompt ``name`` with the named locations and the JSON schema."""
+    if name not in PROMPTS:
+        raise ValueError(f"unknown prompt {name!r}; choose one of {', '.join(PROMPTS)}")
+    text = resources.files("txrobot.llm").joinpath("prompts", f"{name}.md").read_text(encoding="utf-8")
+    names = ", ".join(f'"{location}"' for location in locations) or "(none)"
+    schema = json.dumps(response_schema(), separators=(",", ":"))
+    body = text.replace("{locations}", names).rstrip()
+    return f"{body}\n\nJSON schema of the response:\n{schema}\n\n{SCHEMA_FOOTER}\n"
