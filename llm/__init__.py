@@ -1,6 +1,14 @@
 """The LLM interface: vocabulary, parsing and checks, translation to tasks, sentences, metric."""
 
-from .exceptions import InvalidResponse, LLMError, NotJSON, OutOfRange, SchemaViolation, UnknownLocation
+from .exceptions import (
+    BackendError,
+    InvalidResponse,
+    LLMError,
+    NotJSON,
+    OutOfRange,
+    SchemaViolation,
+    UnknownLocation,
+)
 from .metric import (
     instruction_similarity,
     list_compatibility,
@@ -17,6 +25,7 @@ from .vocabulary import Response, response_schema
 
 __all__ = [
     "PROMPTS",
+    "BackendError",
     "TASK_TABLE",
     "Environment",
     "InvalidResponse",

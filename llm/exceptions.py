@@ -3,6 +3,7 @@
 Hierarchy::
 
     LLMError
+    ├── BackendError           a generation backend failed (``kind``: timeout, connection, status, body)
     └── InvalidResponse        an LLM answer that must not run (``reason`` says why)
         ├── NotJSON            not a JSON document (prose, markdown fences, truncated)
         ├── SchemaViolation    JSON, but not the vocabulary
@@ -12,7 +13,15 @@ Hierarchy::
 
 from __future__ import annotations
 
-__all__ = ["InvalidResponse", "LLMError", "NotJSON", "OutOfRange", "SchemaViolation", "UnknownLocation"]
+__all__ = [
+    "BackendError",
+    "InvalidResponse",
+    "LLMError",
+    "NotJSON",
+    "OutOfRange",
+    "SchemaViolation",
+    "UnknownLocation",
+]
 
 
 class LLMError(Exception):
@@ -24,6 +33,10 @@ class LLMError(Exception):
         self.context = context
         for key, value in context.items():
             setattr(self, key, value)
+
+
+class BackendError(LLMError):
+    """A backend could not produce an answer."""
 
 
 class InvalidResponse(LLMError):
