@@ -53,7 +53,7 @@ def tokens_per_second(model: object, tokenizer: object, tokens: int) -> float:
 def bench_decoding(adapter: Path, tokens: int) -> list[list[object]]:
     from peft import PeftModel
 
-    base, tokenizer = load_model(LocalModelConfig(guide=None))
+    base, tokenizer = load_model(LocalModelConfig(guide=None, adapter=None))
     plain = tokens_per_second(base, tokenizer, tokens)
     unmerged = PeftModel.from_pretrained(base, str(adapter)).eval()
     slow = tokens_per_second(unmerged, tokenizer, tokens)

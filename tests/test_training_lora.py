@@ -13,7 +13,14 @@ from txrobot.llm.backends.local_config import EMBEDDED_GGUF, EMBEDDED_MODEL_DIR,
 from txrobot.llm.training.config import TrainConfig
 from txrobot.llm.training.dataset import generate_dataset, write_dataset
 from txrobot.llm.training.encoding import encode_samples
-from txrobot.llm.training.trainer import LOG_FILE, _loss, _peft_model, _prefix_cache, train
+from txrobot.llm.training.trainer import (
+    LOG_FILE,
+    _loss,
+    _peft_model,
+    _prefix_cache,
+    base_model_config,
+    train,
+)
 
 pytestmark = pytest.mark.skipif(
     not (EMBEDDED_MODEL_DIR / EMBEDDED_GGUF).is_file(), reason="the embedded model is not fetched"
@@ -54,11 +61,18 @@ def test_a_few_steps_lower_the_loss_and_the_adapter_changes_the_output(tmp_path:
     assert (config.output / "adapter_model.safetensors").is_file()
     assert result.steps == 5 and json.loads((config.output / LOG_FILE).read_text())["steps"] == 5
 
-    base, tokenizer = load_model(LocalModelConfig(guide=None, threads=2))
+    base, tokenizer = load_model(LocalModelConfig(guide=None, threads=2, adapter=None))
     tuned, _ = load_model(LocalModelConfig(guide=None, threads=2, adapter=config.output))
     ids = tokenizer("Loomo, drive to the kitchen.", return_tensors="pt").input_ids
     with torch.no_grad():
         assert not torch.allclose(base(ids).logits, tuned(ids).logits, atol=1e-3)
+
+
+def test_training_starts_from_the_untuned_model_not_the_embedded_adapter(tmp_path: Path, monkeypatch):
+    # regression: the trainer loaded LocalModelConfig's default, i.e. the committed adapter merged in,
+    # so a new run fine-tuned the fine-tuned model (its first loss was already the old run's last)
+    monkeypatch.delenv("TXROBOT_ADAPTER", raising=False)
+    assert base_model_config(TrainConfig(output=tmp_path)).adapter is None
 
 
 def test_bad_settings_are_refused(tmp_path: Path):

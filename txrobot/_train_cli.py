@@ -52,6 +52,10 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prompt", choices=("default", "markdown"), default="default", help="system prompt")
     parser.add_argument("--rank", type=int, default=8, help="LoRA rank (default 8)")
     parser.add_argument("--alpha", type=int, default=16, help="LoRA alpha (default 16)")
+    parser.add_argument(
+        "--targets", nargs="+", default=["q_proj", "v_proj"],
+        help="modules that get LoRA (default q_proj v_proj; 'all' = every attention and MLP projection)",
+    )  # fmt: skip
     parser.add_argument("--epochs", type=float, default=1.0, help="epochs (default 1)")
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
     parser.add_argument("--max-samples", type=int, default=None, help="use only this many training samples")
@@ -108,13 +112,22 @@ def _config(args: argparse.Namespace, output: Path) -> Any:
 
         options.update(model_location(args.model))
     return TrainConfig(
-        output=output, prompt=args.prompt, rank=args.rank, alpha=args.alpha, epochs=args.epochs,
+        output=output, prompt=args.prompt, rank=args.rank, alpha=args.alpha, targets=_targets(args.targets),
+        epochs=args.epochs,
         max_steps=args.max_steps, max_samples=args.max_samples, batch_size=args.batch_size,
         learning_rate=args.lr, eval_fraction=args.eval_fraction, eval_points=args.eval_points,
         refresh_prefix_every=args.refresh_prefix_every, prefix_reuse=not args.no_prefix_reuse,
         seed=args.seed, threads=args.threads, extra={"command": shlex.join(["txrobot", *sys.argv[1:]])},
         **options,
     )  # fmt: skip
+
+
+_ALL_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+
+def _targets(names: list[str]) -> tuple[str, ...]:
+    """The LoRA target modules; 'all' means every projection of a Llama-style block."""
+    return _ALL_TARGETS if names == ["all"] else tuple(names)
 
 
 def _run(args: argparse.Namespace) -> int:

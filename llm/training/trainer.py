@@ -96,13 +96,18 @@ def _split(config: TrainConfig) -> tuple[list[Any], list[Any]]:
     return (train_set[: config.max_samples] if config.max_samples else train_set), samples[:held]
 
 
+def base_model_config(config: TrainConfig) -> LocalModelConfig:
+    """The untuned model to train on: never the embedded default adapter (it would be trained twice)."""
+    return LocalModelConfig(
+        model_dir=Path(config.model_dir), gguf_file=config.gguf_file, guide=None, threads=config.threads,
+        adapter=None,
+    )  # fmt: skip
+
+
 def _peft_model(config: TrainConfig) -> tuple[Any, Any]:
     from peft import LoraConfig, get_peft_model
 
-    base = LocalModelConfig(
-        model_dir=Path(config.model_dir), gguf_file=config.gguf_file, guide=None, threads=config.threads
-    )
-    model, tokenizer = load_model(base)
+    model, tokenizer = load_model(base_model_config(config))
     torch.manual_seed(config.seed)
     lora = LoraConfig(
         r=config.rank,
