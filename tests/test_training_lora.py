@@ -59,6 +59,8 @@ def test_a_few_steps_lower_the_loss_and_the_adapter_changes_the_output(tmp_path:
     losses = [loss for _, loss in result.train_loss]
     assert sum(losses[-2:]) < sum(losses[:2])
     assert (config.output / "adapter_model.safetensors").is_file()
+    saved = json.loads((config.output / "adapter_config.json").read_text())
+    assert saved["base_model_name_or_path"] == EMBEDDED_GGUF  # not this machine's absolute path
     assert result.steps == 5 and json.loads((config.output / LOG_FILE).read_text())["steps"] == 5
 
     base, tokenizer = load_model(LocalModelConfig(guide=None, threads=2, adapter=None))

@@ -232,5 +232,13 @@ def _save(model: Any, config: TrainConfig, result: TrainResult) -> None:
     output = Path(config.output)
     output.mkdir(parents=True, exist_ok=True)
     model.save_pretrained(str(output), safe_serialization=True)
+    _name_base_portably(output / "adapter_config.json", config)
     log = {"config": config.to_json(), **result.to_json()}
     (output / LOG_FILE).write_text(json.dumps(log, indent=1) + "\n", encoding="utf-8")
+
+
+def _name_base_portably(path: Path, config: TrainConfig) -> None:
+    # peft records the absolute folder the base came from, which only exists on the training machine
+    adapter_config = json.loads(path.read_text(encoding="utf-8"))
+    adapter_config["base_model_name_or_path"] = config.gguf_file or Path(config.model_dir).name
+    path.write_text(json.dumps(adapter_config, indent=2, sort_keys=True) + "\n", encoding="utf-8")
