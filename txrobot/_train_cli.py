@@ -53,18 +53,18 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rank", type=int, default=8, help="LoRA rank (default 8)")
     parser.add_argument("--alpha", type=int, default=16, help="LoRA alpha (default 16)")
     parser.add_argument(
-        "--targets", nargs="+", default=["q_proj", "v_proj"],
-        help="modules that get LoRA (default q_proj v_proj; 'all' = every attention and MLP projection)",
+        "--targets", nargs="+", default=["all"],
+        help="modules that get LoRA (default all: every attention and MLP projection)",
     )  # fmt: skip
     parser.add_argument("--epochs", type=float, default=1.0, help="epochs (default 1)")
     parser.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
     parser.add_argument("--max-samples", type=int, default=None, help="use only this many training samples")
     parser.add_argument("--batch-size", type=int, default=4, help="examples per step (default 4)")
-    parser.add_argument("--lr", type=float, default=2e-4, help="learning rate (default 2e-4)")
+    parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 1e-3)")
     parser.add_argument("--eval-fraction", type=float, default=0.05, help="held-out share (default 0.05)")
     parser.add_argument("--eval-points", type=int, default=5, help="evaluation-loss points (default 5)")
     parser.add_argument(
-        "--refresh-prefix-every", type=int, default=4, help="steps between prompt-cache refreshes"
+        "--refresh-prefix-every", type=int, default=10, help="steps between prompt-cache refreshes"
     )
     parser.add_argument("--no-prefix-reuse", action="store_true", help="train the full sequence (GPU)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
@@ -122,12 +122,11 @@ def _config(args: argparse.Namespace, output: Path) -> Any:
     )  # fmt: skip
 
 
-_ALL_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
-
-
 def _targets(names: list[str]) -> tuple[str, ...]:
     """The LoRA target modules; 'all' means every projection of a Llama-style block."""
-    return _ALL_TARGETS if names == ["all"] else tuple(names)
+    from txrobot.llm.training.config import ALL_PROJECTIONS
+
+    return ALL_PROJECTIONS if names == ["all"] else tuple(names)
 
 
 def _run(args: argparse.Namespace) -> int:

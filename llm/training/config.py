@@ -10,7 +10,11 @@ from ..backends.local_config import EMBEDDED_GGUF, EMBEDDED_MODEL_DIR
 from ..prompts import PROMPTS
 from .dataset import TRAIN_FILE
 
-__all__ = ["TrainConfig"]
+__all__ = ["ALL_PROJECTIONS", "TrainConfig"]
+
+
+#: Every linear projection of a Llama-style block (SmolLM2's included).
+ALL_PROJECTIONS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
 @dataclass(frozen=True)
@@ -35,8 +39,9 @@ class TrainConfig:
     """LoRA alpha; the update is scaled by alpha / r."""
     dropout: float = 0.05
     """Dropout on the LoRA input."""
-    targets: tuple[str, ...] = ("q_proj", "v_proj")
-    """The linear layers that get adapters (peft's default for Llama-style models)."""
+    targets: tuple[str, ...] = ALL_PROJECTIONS
+    """The linear layers that get adapters. Every projection: on the 135 M model, q/v alone (peft's
+    default) reached a held-out loss of 0.28 where all seven reached 0.09 (docs/training.md)."""
     epochs: float = 1.0
     """Passes over the training split (one, as in the thesis)."""
     max_steps: int | None = None
@@ -45,7 +50,7 @@ class TrainConfig:
     """Use only this many training samples (after the shuffle); None: all."""
     batch_size: int = 4
     """Examples per optimiser step."""
-    learning_rate: float = 2e-4
+    learning_rate: float = 1e-3
     """AdamW learning rate, decayed linearly to 0 after a 5% warm-up."""
     eval_fraction: float = 0.05
     """Share of the data held out for the evaluation loss."""
@@ -53,7 +58,7 @@ class TrainConfig:
     """How many times the evaluation loss is measured across training (start and end included)."""
     prefix_reuse: bool = True
     """Compute the shared system prompt once (no gradient through it) instead of in every example."""
-    refresh_prefix_every: int = 4
+    refresh_prefix_every: int = 10
     """With ``prefix_reuse``: recompute the system prompt's cache under the current adapter every n steps."""
     seed: int = 0
     """Seed of the shuffle, the LoRA initialisation and dropout."""
