@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -43,11 +44,14 @@ def bench_training(steps: int, batch: int) -> tuple[list[list[object]], Path]:
 
 def tokens_per_second(model: object, tokenizer: object, tokens: int) -> float:
     ids = tokenizer("Loomo, please drive to the kitchen and say hello.", return_tensors="pt").input_ids
+    rates = []
     with torch.no_grad():
-        model.generate(ids, max_new_tokens=4, do_sample=False, min_new_tokens=4)  # warm-up
-        started = time.perf_counter()
-        model.generate(ids, max_new_tokens=tokens, min_new_tokens=tokens, do_sample=False)
-    return tokens / (time.perf_counter() - started)
+        # a full-length warm-up: a short one left the first model measured paying the lazy setup
+        for _ in range(4):
+            started = time.perf_counter()
+            model.generate(ids, max_new_tokens=tokens, min_new_tokens=tokens, do_sample=False)
+            rates.append(tokens / (time.perf_counter() - started))
+    return statistics.median(rates[1:])
 
 
 def bench_decoding(adapter: Path, tokens: int) -> list[list[object]]:
