@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -69,6 +70,10 @@ def test_a_few_steps_lower_the_loss_and_the_adapter_changes_the_output(tmp_path:
     with torch.no_grad():
         assert not torch.allclose(base(ids).logits, tuned(ids).logits, atol=1e-3)
 
+    # --init-adapter: a further run starts where this one ended, not from a fresh LoRA
+    more = replace(config, output=tmp_path / "more", init_adapter=config.output, max_steps=1, eval_points=2)
+    assert train(more).eval_loss[0][1] == pytest.approx(result.eval_loss[-1][1], rel=1e-3)
+
 
 def test_training_starts_from_the_untuned_model_not_the_embedded_adapter(tmp_path: Path, monkeypatch):
     # regression: the trainer loaded LocalModelConfig's default, i.e. the committed adapter merged in,
@@ -82,3 +87,5 @@ def test_bad_settings_are_refused(tmp_path: Path):
         TrainConfig(output=tmp_path, rank=0)
     with pytest.raises(ValueError, match="eval_fraction must be within"):
         TrainConfig(output=tmp_path, eval_fraction=1.0)
+    with pytest.raises(ValueError, match="init_adapter must be a LoRA adapter folder"):
+        TrainConfig(output=tmp_path, init_adapter=tmp_path / "missing")

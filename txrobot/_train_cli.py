@@ -68,6 +68,9 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-prefix-reuse", action="store_true", help="train the full sequence (GPU)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument(
+        "--init-adapter", default=None, help="continue training this adapter folder instead of a new LoRA"
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
 
 
@@ -118,6 +121,7 @@ def _config(args: argparse.Namespace, output: Path) -> Any:
         learning_rate=args.lr, eval_fraction=args.eval_fraction, eval_points=args.eval_points,
         refresh_prefix_every=args.refresh_prefix_every, prefix_reuse=not args.no_prefix_reuse,
         seed=args.seed, threads=args.threads, extra={"command": shlex.join(["txrobot", *sys.argv[1:]])},
+        init_adapter=Path(args.init_adapter) if args.init_adapter else None,
         **options,
     )  # fmt: skip
 

@@ -62,6 +62,9 @@ class TrainConfig:
     """With ``prefix_reuse``: recompute the system prompt's cache under the current adapter every n steps."""
     seed: int = 0
     """Seed of the shuffle, the LoRA initialisation and dropout."""
+    init_adapter: Path | None = None
+    """Continue training this adapter folder (its own rank and targets win over ``rank`` and
+    ``targets``), e.g. a further epoch with another seed's order; None: a fresh LoRA."""
     threads: int | None = None
     """torch CPU threads; None keeps torch's default."""
     log_every: int = 1
@@ -84,6 +87,11 @@ class TrainConfig:
             (0.0 < self.eval_fraction < 1.0, "eval_fraction", "within (0, 1)"),
             (self.eval_points >= 2, "eval_points", "at least 2"),
             (self.refresh_prefix_every >= 1, "refresh_prefix_every", "at least 1"),
+            (
+                self.init_adapter is None or (Path(self.init_adapter) / "adapter_config.json").is_file(),
+                "init_adapter",
+                "a LoRA adapter folder (with adapter_config.json)",
+            ),
         ]
         for ok, name, expected in checks:
             if not ok:

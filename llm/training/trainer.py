@@ -109,6 +109,8 @@ def _peft_model(config: TrainConfig) -> tuple[Any, Any]:
 
     model, tokenizer = load_model(base_model_config(config))
     torch.manual_seed(config.seed)
+    if config.init_adapter is not None:
+        return _continued(model, Path(config.init_adapter)), tokenizer
     lora = LoraConfig(
         r=config.rank,
         lora_alpha=config.alpha,
@@ -122,6 +124,12 @@ def _peft_model(config: TrainConfig) -> tuple[Any, Any]:
         raise TrainingError(
             f"cannot add LoRA to {list(config.targets)}: {exc}", targets=config.targets
         ) from exc
+
+
+def _continued(model: Any, adapter: Path) -> Any:
+    from peft import PeftModel
+
+    return PeftModel.from_pretrained(model, str(adapter), is_trainable=True)
 
 
 def _loop(
