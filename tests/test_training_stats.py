@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -56,6 +57,21 @@ def test_levene_tells_equal_from_unequal_variances():
     wild = [0.2, 0.8, 0.1, 0.9, 0.3, 0.7, 0.5]
     assert levene_test({"a": steady, "b": similar}).equal_variances
     assert not levene_test({"a": steady, "b": wild}).equal_variances
+
+
+@pytest.mark.parametrize(
+    ("groups", "equal"),
+    [
+        pytest.param({"r8": [0.0625, 0.03125], "r16": [0.0625, 0.03125]}, True, id="same-spread"),
+        pytest.param({"r8": [0.0625, 0.03125], "r16": [0.5, 0.1]}, False, id="different-spread"),
+    ],
+)
+def test_levene_with_two_runs_per_group_gives_json_numbers(groups, equal):
+    # regression: two runs per group made scipy's W 0/0 (NaN) or x/0 (inf), and analysis.json
+    # got "NaN", which is not JSON
+    result = levene_test(groups)
+    assert result.equal_variances is equal
+    json.dumps(dataclasses.asdict(result), allow_nan=False)
 
 
 def test_t_tests_find_the_different_rank():

@@ -54,8 +54,8 @@ class SampleSize:
 class LeveneResult:
     """Levene's test (median-centred, Brown-Forsythe) for equal variances."""
 
-    statistic: float
-    """W."""
+    statistic: float | None
+    """W; None when it is infinite (every group's deviations are constant, but differ between groups)."""
     p_value: float
     """Probability of a W this large under equal variances."""
     equal_variances: bool
@@ -141,7 +141,14 @@ def levene_test(groups: Mapping[str, Sequence[float]], alpha: float = 0.05) -> L
     if all(statistics.pvariance(s) == 0 for s in groups.values()):
         return LeveneResult(0.0, 1.0, True)  # scipy returns nan for all-constant groups
     result = sps.levene(*groups.values(), center="median")
-    return LeveneResult(float(result.statistic), float(result.pvalue), bool(result.pvalue >= alpha))
+    statistic = float(result.statistic)
+    if math.isnan(statistic):
+        # 0/0: every score sits as far from its group's median as every other (two runs per group
+        # always do), so the spreads are identical
+        return LeveneResult(0.0, 1.0, True)
+    if math.isinf(statistic):
+        return LeveneResult(None, 0.0, False)
+    return LeveneResult(statistic, float(result.pvalue), bool(result.pvalue >= alpha))
 
 
 def pairwise_t_tests(
