@@ -6,10 +6,12 @@ import asyncio
 import contextlib
 from typing import Any
 
+from thriftpy2.contrib.aio.client import TAsyncClient
 from thriftpy2.contrib.aio.processor import TAsyncProcessor
-from thriftpy2.contrib.aio.rpc import make_client
+from thriftpy2.contrib.aio.protocol.binary import TAsyncBinaryProtocolFactory
 from thriftpy2.contrib.aio.server import TAsyncServer
-from thriftpy2.contrib.aio.socket import TAsyncServerSocket
+from thriftpy2.contrib.aio.socket import TAsyncServerSocket, TAsyncSocket
+from thriftpy2.contrib.aio.transport.buffered import TAsyncBufferedTransportFactory
 from thriftpy2.thrift import TApplicationException
 from thriftpy2.transport import TTransportException
 
@@ -91,9 +93,7 @@ class ThriftClient:
             try:
                 async with asyncio.timeout(self.timeout):  # unlike wait_for, never loses a cancellation
                     if self._client is None:
-                        self._client = await make_client(
-                            self._service, self.host, self.port, timeout=int(self.timeout * 1000)
-                        )
+                        self._client = await self._connect()
                     return await getattr(self._client, method)(*args)
             except (*CONNECTION_ERRORS, TimeoutError):
                 self._drop()
@@ -102,6 +102,18 @@ class ThriftClient:
     def close(self) -> None:
         """Close the connection (idempotent)."""
         self._drop()
+
+    async def _connect(self) -> TAsyncClient:
+        # thriftpy2 bounds each socket read and write with asyncio.wait_for, which on
+        # Python 3.11 loses a cancellation that arrives as the read completes: a
+        # cancelled caller then runs on, and shutdowns waiting for it hang (a lost
+        # cancel in about one of ten cancelled calls). The connect keeps its own
+        # timeout (it runs in a thread); reads and writes are left to asyncio.timeout.
+        sock = TAsyncSocket(self.host, self.port, socket_timeout=None, connect_timeout=self.timeout * 1000)
+        transport = TAsyncBufferedTransportFactory().get_transport(sock)
+        await transport.open()
+        sock.connect_timeout = None
+        return TAsyncClient(self._service, TAsyncBinaryProtocolFactory().get_protocol(transport))
 
     def _drop(self) -> None:
         if self._client is not None:

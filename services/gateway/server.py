@@ -79,7 +79,8 @@ class Gateway:
         if self._server is not None and self._serving is not None:
             self._server.should_exit = True
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(self._serving, 5)
+                async with asyncio.timeout(5):  # unlike wait_for (3.11), never loses a cancellation
+                    await self._serving
             self._server = self._serving = None
         await self.bridge.stop()
 
