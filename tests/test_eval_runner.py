@@ -246,3 +246,42 @@ def test_a_malformed_result_file_is_named(tmp_path):
     path.write_text(json.dumps({"format": "txrobot-eval-results", "version": 9}))
     with pytest.raises(ResultFileError, match="version 9"):
         load_results(path)
+
+
+@pytest.mark.parametrize(
+    ("extra", "environment", "expected"),
+    [
+        pytest.param([], None, "embedded", id="embedded-default"),
+        pytest.param(["--adapter", "none"], None, None, id="untuned"),
+        pytest.param(["--adapter", "runs/lora-1"], None, "runs/lora-1", id="chosen"),
+        pytest.param([], "none", None, id="env-none"),
+        pytest.param(["--model", "models/other.gguf"], None, None, id="other-model"),
+        pytest.param(
+            ["--backend", "openai", "--model", "m", "--base-url", "http://127.0.0.1:9/v1"],
+            None,
+            None,
+            id="openai",
+        ),
+    ],
+)
+def test_eval_run_uses_the_embedded_adapter_unless_told_otherwise(
+    tmp_path, monkeypatch, extra, environment, expected
+):
+    from txrobot.llm.backends import DEFAULT_ADAPTER
+
+    seen = []
+    monkeypatch.setattr(
+        runner_package, "make_backend", lambda config: seen.append(config) or ScriptedBackend()
+    )
+    if environment is None:
+        monkeypatch.delenv("TXROBOT_ADAPTER", raising=False)
+    else:
+        monkeypatch.setenv("TXROBOT_ADAPTER", environment)
+    monkeypatch.chdir(DEFAULT_ADAPTER.parents[3])  # the checkout: the adapter is named relative to it
+    out = tmp_path / "a.json"
+    assert cli.main(["eval", "run", "--limit", "1", "--quiet", "--out", str(out), *extra]) == 0
+    if expected == "embedded":
+        assert seen[0].adapter == str(DEFAULT_ADAPTER.relative_to(DEFAULT_ADAPTER.parents[3]))
+        assert "smollm2-135m-r8-2ep" in json.loads(out.read_text())["config"]["adapter"]
+    else:
+        assert seen[0].adapter == expected

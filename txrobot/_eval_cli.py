@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import sys
 from pathlib import Path
 
@@ -45,7 +46,12 @@ def _add_run(actions: argparse._SubParsersAction) -> None:
     run.add_argument("--backend", choices=("local", "openai"), default="local", help="default local")
     run.add_argument("--model", default=None, help="local: GGUF file or HF folder; openai: model name")
     run.add_argument("--base-url", default=None, help="openai: server URL, e.g. http://127.0.0.1:8000/v1")
-    run.add_argument("--adapter", default=None, help="local: LoRA adapter folder")
+    run.add_argument(
+        "--adapter",
+        default=None,
+        help="local: LoRA adapter folder, or none for the untuned model "
+        "(default: the committed adapter of the embedded model, TXROBOT_ADAPTER overrides)",
+    )
     run.add_argument(
         "--guide",
         choices=_GUIDES,
@@ -96,7 +102,7 @@ def _run(args: argparse.Namespace) -> int:
         backend=args.backend,
         model=args.model,
         base_url=args.base_url,
-        adapter=args.adapter,
+        adapter=_adapter(args),
         guided=args.guide != "none",
         guide="xgrammar" if args.guide == "none" else args.guide,
         prompt=args.prompt,
@@ -117,6 +123,23 @@ def _run(args: argparse.Namespace) -> int:
         f"mean score {overall.mean_score:.3f} -> {result_file.path}"
     )
     return EXIT_OK
+
+
+def _adapter(args: argparse.Namespace) -> str | None:
+    """``--adapter DIR``; ``none``: the untuned model; unset: the embedded default (embedded model only)."""
+    from txrobot.llm.backends import default_adapter
+
+    if args.adapter is not None:
+        return None if args.adapter.strip().lower() in ("", "none") else args.adapter
+    if args.backend != "local" or args.model:
+        return None
+    chosen = default_adapter()
+    if chosen is None:
+        return None
+    # Relative to the working directory where possible, so result files resume on other checkouts.
+    with contextlib.suppress(ValueError):
+        return str(chosen.resolve().relative_to(Path.cwd().resolve()))
+    return str(chosen)
 
 
 async def _run_and_close(config, backend, progress: bool):

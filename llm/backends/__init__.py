@@ -1,5 +1,6 @@
 """Generation backends behind one small interface."""
 
+from ._default_adapter import DEFAULT_ADAPTER, default_adapter
 from ._guides import GUIDES
 from .base import Backend, GenerationRequest, Message
 from .local import Generation, LocalBackend, RunStats
@@ -7,6 +8,7 @@ from .local_config import EMBEDDED_GGUF, EMBEDDED_MODEL_DIR, LocalModelConfig, m
 from .openai_compatible import OpenAICompatibleBackend
 
 __all__ = [
+    "DEFAULT_ADAPTER",
     "EMBEDDED_GGUF",
     "EMBEDDED_MODEL_DIR",
     "GUIDES",
@@ -18,5 +20,6 @@ __all__ = [
     "Message",
     "OpenAICompatibleBackend",
     "RunStats",
+    "default_adapter",
     "model_location",
 ]
