@@ -194,7 +194,7 @@ class Response(RootModel[Annotated[list[Entry], Field(min_length=1)]]):
 
 #: Bounds the guided-generation schema adds, so a looping model must close the JSON
 #: (the evaluation set's labels need at most 3 entries and 12 instructions per list).
-GENERATION_BOUNDS = {"entries": 3, "instructions": 8, "text": 160}
+GENERATION_BOUNDS = {"entries": 3, "instructions": 12, "text": 160}
 
 
 def response_schema(*, bounded: bool = False, locations: Iterable[str] = ()) -> dict[str, Any]:
