@@ -4,19 +4,27 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
 from txrobot.llm.backends._guides import compact_regex, inline_refs
 from txrobot.llm.evalset import load_evaluation_set
+from txrobot.llm.runner import RunConfig, schema_for
 from txrobot.llm.vocabulary import response_schema
 
 ITEMS = load_evaluation_set()
 
 
-@pytest.fixture(scope="module")
-def guide() -> re.Pattern[str]:
-    return re.compile(compact_regex(response_schema(bounded=True)))
+@pytest.fixture(
+    scope="module",
+    params=[
+        pytest.param(lambda: response_schema(bounded=True), id="bounded"),
+        pytest.param(lambda: schema_for(RunConfig(output=Path("r.json"))), id="evaluation-runner"),
+    ],
+)
+def guide(request) -> re.Pattern[str]:
+    return re.compile(compact_regex(request.param()))
 
 
 @pytest.mark.parametrize(
@@ -39,6 +47,13 @@ def test_the_guide_still_refuses_what_the_vocabulary_refuses(guide):
     assert not guide.fullmatch('[{"Direct": {"instructions": [{"LoomoDrivesTo": {}}]}}]')
     assert not guide.fullmatch('[{"Direct": {"instructions": [{"LoomoFlies": 3}]}}]')
     assert not guide.fullmatch('[{"Direct": {"instructions": []}}]')
+
+
+def test_the_evaluation_runner_guides_named_locations_to_the_map():
+    named = schema_for(RunConfig(output=Path("r.json")))["$defs"]["NamedLocation"]["properties"][
+        "NamedLocation"
+    ]
+    assert "kitchen" in named["enum"] and "T1" in named["enum"]
 
 
 def test_inline_refs_replaces_nested_references():

@@ -6,6 +6,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from txrobot.services.parameters import DEFAULT_LOCATIONS
+
 from ..backends import Backend, LocalBackend, LocalModelConfig, OpenAICompatibleBackend, model_location
 from ..vocabulary import response_schema
 from .config import RunConfig
@@ -36,5 +38,9 @@ def local_model_config(config: RunConfig) -> LocalModelConfig:
 
 
 def schema_for(config: RunConfig) -> dict[str, Any] | None:
-    """The guided-generation schema (bounded list lengths), or None for unguided runs."""
-    return response_schema(bounded=True) if config.guided else None
+    """The guided-generation schema, or None for unguided runs.
+
+    The one the chat serves (``llm.choices``): bounded list lengths and named
+    locations limited to the map's (the runner's prompt names the default map).
+    """
+    return response_schema(bounded=True, locations=DEFAULT_LOCATIONS) if config.guided else None
