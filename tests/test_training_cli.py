@@ -16,7 +16,9 @@ def test_train_data_writes_samples_and_their_seed(tmp_path: Path, capsys: pytest
     assert main(["train", "data", "--count", "12", "--seed", "4", "--out", str(out)]) == 0
     assert len(read_dataset(out)) == 12
     meta = json.loads((tmp_path / "train.meta.json").read_text())
-    assert meta == {"seed": 4, "command": "txrobot train data --count 12 --seed 4", "count": 12}
+    assert meta == {
+        "seed": 4, "edition": 2, "command": "txrobot train data --count 12 --seed 4 --edition 2", "count": 12
+    }  # fmt: skip
     assert "12 samples" in capsys.readouterr().out
 
 
@@ -24,6 +26,7 @@ def test_train_data_writes_samples_and_their_seed(tmp_path: Path, capsys: pytest
     "argv, message",
     [
         pytest.param(["train", "data", "--count", "0"], "count must be at least 1", id="zero-count"),
+        pytest.param(["train", "data", "--edition", "9"], "unknown phrase bank edition", id="bad-edition"),
         pytest.param(
             ["train", "run", "--out", "x", "--rank", "0"], "rank must be at least 1", id="zero-rank"
         ),

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import random
+import re
 from pathlib import Path
 
 import pytest
@@ -17,8 +19,14 @@ from txrobot.llm.training.dataset import (
     near_duplicates,
     read_dataset,
 )
-from txrobot.llm.training.exceptions import DatasetError, NearDuplicate
+from txrobot.llm.training.exceptions import DatasetError, NearDuplicate, PhraseBankError
+from txrobot.llm.training.generator import _fill
 from txrobot.llm.training.phrasebank import load_phrase_bank
+from txrobot.services.parameters import DEFAULT_LOCATIONS
+
+
+def _instructions(label) -> list:
+    return [i for entry in label.model_dump(mode="json") for i in next(iter(entry.values()))["instructions"]]
 
 
 def _instruction_types(label) -> set[str]:
@@ -43,7 +51,7 @@ def test_no_training_prompt_is_near_an_evaluation_prompt():
 
 def test_committed_data_is_what_its_seed_generates():
     meta = json.loads(TRAIN_FILE.with_name("train.meta.json").read_text())
-    regenerated = generate_dataset(meta["count"], meta["seed"])
+    regenerated = generate_dataset(meta["count"], meta["seed"], edition=meta["edition"])
     assert [s.to_json() for s in regenerated] == [s.to_json() for s in read_dataset()]
 
 
@@ -107,3 +115,56 @@ def test_bad_data_file_is_refused_with_its_line(tmp_path: Path, content: str, me
 def test_zero_samples_are_refused():
     with pytest.raises(DatasetError, match="count must be at least 1"):
         generate_dataset(0, 1)
+
+
+def test_unknown_edition_is_refused():
+    with pytest.raises(PhraseBankError, match="unknown phrase bank edition 7"):
+        load_phrase_bank(7)
+    with pytest.raises(DatasetError, match="unknown phrase bank edition"):
+        generate_dataset(3, 1, edition=7)
+
+
+def test_edition_2_adds_kinds_phrases_and_a_german_bank_to_edition_1():
+    first, second = load_phrase_bank(1), load_phrase_bank(2)
+    assert first.german is None and second.german is not None
+    assert set(first.instructions) < set(second.instructions)
+    assert {"ask_whether_yes", "turn_around_left", "drive_two_named"} <= set(second.instructions)
+    assert set(first.events["topic"].phrases) < set(second.events["topic"].phrases)
+    assert second.german.values["language"] == "de"
+    assert second.german.values["distances_cm"] == first.values["distances_cm"]  # numbers inherited
+
+
+def test_edition_2_samples_are_german_for_a_share_and_name_locations_in_english():
+    samples = generate_dataset(300, 11, edition=2)
+    german = [s for s in samples if re.search(r"\b(fahr|dreh|sag|frag|schau|wenn|und)\b", s.prompt)]
+    assert 0.05 < len(german) / len(samples) < 0.25
+    named = {
+        i["LoomoDrivesTo"]["NamedLocation"]
+        for s in german
+        for i in _instructions(s.label)
+        if isinstance(i, dict) and "NamedLocation" in i.get("LoomoDrivesTo", {})
+    }
+    assert named and named <= set(DEFAULT_LOCATIONS)
+    check_no_eval_prompts(samples)
+
+
+def test_an_indirect_question_is_spoken_as_a_direct_one():
+    samples = [
+        s
+        for s in generate_dataset(400, 5, edition=2)
+        if re.search(r"\bask\w* (me |them |the user )?(whether|if)\b", s.prompt)
+    ]
+    assert samples
+    for sample in samples:
+        spoken = [i["LoomoSpeaks"] for i in _instructions(sample.label) if "LoomoSpeaks" in i]
+        assert any(text.endswith("?") and text[0].isupper() for text in spoken), sample.prompt
+
+
+def test_two_named_locations_in_one_phrase_are_different_places():
+    kind = load_phrase_bank(2).instructions["drive_two_named"]
+    bank, rng = load_phrase_bank(2), random.Random(3)
+    for _ in range(50):
+        text, label = _fill(kind, bank, rng)
+        first, second = (i["LoomoDrivesTo"]["NamedLocation"] for i in label)
+        assert first != second and first in text and second in text
+        assert "the T" not in text

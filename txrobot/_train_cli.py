@@ -24,6 +24,10 @@ def add_train_commands(commands: argparse._SubParsersAction) -> None:
     data.add_argument("--count", type=int, default=700, help="samples (default 700, as in the thesis)")
     data.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
     data.add_argument(
+        "--edition", type=int, default=None,
+        help="phrase bank edition (default: the latest; edition 1 made the committed file and epochs 1-4)",
+    )  # fmt: skip
+    data.add_argument(
         "--out", default=None, help="JSONL file (default: the packaged llm/training/data/train.jsonl)"
     )
     run = actions.add_parser("run", help="fine-tune one LoRA adapter")
@@ -94,12 +98,14 @@ def _data(args: argparse.Namespace) -> int:
         generate_dataset,
         write_dataset,
     )
+    from txrobot.llm.training.phrasebank import LATEST_EDITION
 
-    samples = generate_dataset(args.count, args.seed)
+    edition = LATEST_EDITION if args.edition is None else args.edition
+    samples = generate_dataset(args.count, args.seed, edition=edition)
     check_no_eval_prompts(samples)
     out = Path(args.out) if args.out else TRAIN_FILE
-    command = f"txrobot train data --count {args.count} --seed {args.seed}"
-    write_dataset(samples, out, {"seed": args.seed, "command": command})
+    command = f"txrobot train data --count {args.count} --seed {args.seed} --edition {edition}"
+    write_dataset(samples, out, {"seed": args.seed, "edition": edition, "command": command})
     print(f"{len(samples)} samples -> {out}")
     return 0
 

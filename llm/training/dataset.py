@@ -22,8 +22,8 @@ from rapidfuzz import fuzz, process
 from ..evalset import load_evaluation_set
 from ..vocabulary import Response
 from .exceptions import DatasetError, NearDuplicate
-from .generator import GeneratorSettings, Sample, draw_sample
-from .phrasebank import load_phrase_bank
+from .generator import EDITION_SETTINGS, GeneratorSettings, Sample, draw_sample
+from .phrasebank import LATEST_EDITION, load_phrase_bank
 
 __all__ = [
     "DATA_DIR",
@@ -57,17 +57,25 @@ class Match:
     """rapidfuzz ratio, 0..100."""
 
 
-def generate_dataset(count: int, seed: int, settings: GeneratorSettings | None = None) -> list[Sample]:
-    """``count`` distinct samples, none near an evaluation prompt; the same seed gives the same list."""
+def generate_dataset(
+    count: int, seed: int, settings: GeneratorSettings | None = None, edition: int = LATEST_EDITION
+) -> list[Sample]:
+    """``count`` distinct samples of the phrase banks' ``edition``, none near an evaluation prompt.
+
+    The same seed and edition give the same list; ``settings`` default to the edition's.
+    """
     if count < 1:
         raise DatasetError(f"count must be at least 1, got {count}", count=count)
-    bank, rng = load_phrase_bank(), random.Random(seed)
+    if edition not in EDITION_SETTINGS:
+        raise DatasetError(f"unknown phrase bank edition {edition!r}", edition=edition)
+    bank, rng = load_phrase_bank(edition), random.Random(seed)
+    settings = settings or EDITION_SETTINGS[edition]
     eval_prompts = [_normal(item.prompt) for item in load_evaluation_set()]
     samples: dict[str, Sample] = {}
     for _ in range(count * _MAX_DRAWS_PER_SAMPLE):
         if len(samples) == count:
             break
-        sample = draw_sample(bank, rng, settings or GeneratorSettings())
+        sample = draw_sample(bank, rng, settings)
         key = _normal(sample.prompt)
         best = process.extractOne(key, eval_prompts, scorer=fuzz.ratio)
         if key not in samples and (best is None or best[1] < NEAR_DUPLICATE):

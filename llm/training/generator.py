@@ -1,9 +1,11 @@
 """Random training prompts from the phrase banks (thesis §5.2.2).
 
 A sample is one to three direct phrases joined by connection words, and/or
-one or two event clauses ("when ..., {actions}") with one or two phrases
+one or two event clauses ("when ..., {actions}") with one or more phrases
 each. The label is built from the same draws, so text and label always
 agree; the human-readable text is :func:`~txrobot.llm.sentences.describe`.
+Each phrase-bank edition has its settings (:data:`EDITION_SETTINGS`); a
+setting's neutral value draws nothing, so older editions' data is unchanged.
 """
 
 from __future__ import annotations
@@ -19,11 +21,14 @@ from ..sentences import describe
 from ..vocabulary import Response
 from .phrasebank import PhraseBank, PhraseKind
 
-__all__ = ["GeneratorSettings", "Sample", "draw_sample"]
+_LOCATIONS = sorted(DEFAULT_LOCATIONS)
+
+__all__ = ["EDITION_SETTINGS", "GeneratorSettings", "Sample", "draw_sample"]
 
 _SLOT = re.compile(r"\{(\w+)\}")
+_JOINERS = (" and ", " and then ", ", then ")
 # the phrase kinds a LoomoBadUserResponseReceived event needs before it (a wait for an answer)
-_WAITS = ("ask_yes", "ask_no", "wait_yes", "wait_no")
+_WAITS = ("ask_yes", "ask_no", "wait_yes", "wait_no", "ask_whether_yes", "ask_whether_no")
 
 
 @dataclass(frozen=True)
@@ -38,6 +43,12 @@ class GeneratorSettings:
     """Probability that a sample has event clauses."""
     direct_with_events: float = 0.55
     """Probability that a sample with events also has direct phrases."""
+    length_decay: float = 0.5
+    """How much less likely each further direct phrase or event clause is (0.5: half as likely)."""
+    max_event_actions: int = 2
+    """Most phrases in one event clause."""
+    german_share: float = 0.0
+    """Probability that a sample is drawn from the bank's German bank (0: never; no draw is made)."""
 
 
 @dataclass(frozen=True)
@@ -56,12 +67,21 @@ class Sample:
         return {"prompt": self.prompt, "label": self.label.model_dump(mode="json"), "human": list(self.human)}
 
 
+#: The settings data of each phrase-bank edition is drawn with.
+EDITION_SETTINGS = {
+    1: GeneratorSettings(),
+    2: GeneratorSettings(length_decay=0.7, max_event_actions=3, german_share=0.12),
+}
+
+
 def draw_sample(bank: PhraseBank, rng: random.Random, settings: GeneratorSettings | None = None) -> Sample:
     """One random sample."""
     settings = settings or GeneratorSettings()
+    if settings.german_share and bank.german is not None and rng.random() < settings.german_share:
+        bank = bank.german
     has_events = rng.random() < settings.event_share
     wants_direct = not has_events or rng.random() < settings.direct_with_events
-    n_direct = _count(rng, settings.max_direct) if wants_direct else 0
+    n_direct = _count(rng, settings.max_direct, settings.length_decay) if wants_direct else 0
     direct = [_draw_kind(bank.instructions, rng) for _ in range(n_direct)]
     direct_texts, direct_label = (
         zip(*(_fill(kind, bank, rng) for kind in direct), strict=True) if direct else ((), ())
@@ -70,8 +90,8 @@ def draw_sample(bank: PhraseBank, rng: random.Random, settings: GeneratorSetting
     if direct:
         entries.append({"Direct": {"instructions": [i for part in direct_label for i in part]}})
     waits = any(kind.name in _WAITS for kind in direct)
-    for _ in range(_count(rng, settings.max_events) if has_events else 0):
-        text, entry = _event_clause(bank, rng, allow_bad_response=waits)
+    for _ in range(_count(rng, settings.max_events, settings.length_decay) if has_events else 0):
+        text, entry = _event_clause(bank, rng, settings.max_event_actions, allow_bad_response=waits)
         clauses.append(text)
         entries.append(entry)
     prompt = _sentence(bank, rng, list(direct_texts), clauses)
@@ -79,9 +99,9 @@ def draw_sample(bank: PhraseBank, rng: random.Random, settings: GeneratorSetting
     return Sample(prompt, label, tuple(describe(label)))
 
 
-def _count(rng: random.Random, most: int) -> int:
-    """1..most, each one half as likely as the one before (short requests are the norm)."""
-    weights = [2.0**-n for n in range(most)]
+def _count(rng: random.Random, most: int, decay: float) -> int:
+    """1..most, each one ``decay`` times as likely as the one before (short requests are the norm)."""
+    weights = [decay**n for n in range(most)]
     return rng.choices(range(1, most + 1), weights=weights)[0]
 
 
@@ -90,12 +110,14 @@ def _draw_kind(kinds: dict[str, PhraseKind], rng: random.Random, exclude: tuple[
     return kinds[rng.choice(names)]
 
 
-def _event_clause(bank: PhraseBank, rng: random.Random, *, allow_bad_response: bool) -> tuple[str, dict]:
+def _event_clause(
+    bank: PhraseBank, rng: random.Random, most_actions: int, *, allow_bad_response: bool
+) -> tuple[str, dict]:
     exclude = () if allow_bad_response else ("bad_response",)
     event = _draw_kind(bank.events, rng, exclude)
-    kinds = [_draw_kind(bank.instructions, rng, _WAITS) for _ in range(rng.randint(1, 2))]
+    kinds = [_draw_kind(bank.instructions, rng, _WAITS) for _ in range(rng.randint(1, most_actions))]
     parts = [_fill(kind, bank, rng) for kind in kinds]
-    actions = rng.choice((" and ", " and then ", ", then ")).join(text for text, _ in parts)
+    actions = rng.choice(bank.values.get("action_joiners", _JOINERS)).join(text for text, _ in parts)
     values = _values(bank, rng)
     phrase = rng.choice(event.phrases)
     text = phrase.replace("{actions}", actions).replace("{topic}", values["topic"][0])
@@ -131,8 +153,9 @@ def _fill(kind: PhraseKind, bank: PhraseBank, rng: random.Random) -> tuple[str, 
     """A phrase of ``kind`` with drawn values, and its label instructions."""
     values = _values(bank, rng)
     phrase = rng.choice(kind.phrases)
-    if re.fullmatch(r"T\d+", values["location"][0]):
-        phrase = phrase.replace("the {location}", "{location}")  # "go to T1", not "the T1"
+    for slot in ("location", "location2"):
+        if slot in values and re.fullmatch(r"T\d+", values[slot][0]):
+            phrase = phrase.replace(f"the {{{slot}}}", f"{{{slot}}}")  # "go to T1", not "the T1"
     text = _SLOT.sub(lambda m: values[m.group(1)][0] if m.group(1) in values else m.group(0), phrase)
     return text, _resolve(kind.label, values)
 
@@ -140,25 +163,32 @@ def _fill(kind: PhraseKind, bank: PhraseBank, rng: random.Random) -> tuple[str, 
 def _values(bank: PhraseBank, rng: random.Random) -> dict[str, tuple[str, Any]]:
     """Every slot's (text, label value) for one phrase."""
     v = bank.values
+    german = v.get("language") == "de"
+    distance, degrees = (_distance_de, _degrees_de) if german else (_distance, _degrees)
     d1, d2 = rng.choice(v["distances_cm"]), rng.choice(v["distances_cm"])
     x, y = rng.choice(v["map_cm"]), rng.choice(v["map_cm"])
     deg, hdeg = rng.choice(v["turn_degrees"]), rng.choice(v["head_degrees"])
     pitch, yaw = rng.randint(-6, 6) * 5, rng.randint(-12, 12) * 5
     text = rng.choice(v["texts"])
-    return {
-        "location": (rng.choice(sorted(DEFAULT_LOCATIONS)), None),
-        "d1": (_distance(d1, rng), d1),
-        "d2": (_distance(d2, rng), d2),
+    location = tuple(rng.choice(v["locations"])) if "locations" in v else (rng.choice(_LOCATIONS), None)
+    values = {
+        "location": location,
+        "d1": (distance(d1, rng), d1),
+        "d2": (distance(d2, rng), d2),
         "x": (str(x), x),
         "y": (str(y), y),
-        "deg": (_degrees(deg, rng), deg),
-        "hdeg": (_degrees(hdeg, rng), hdeg),
+        "deg": (degrees(deg, rng), deg),
+        "hdeg": (degrees(hdeg, rng), hdeg),
         "pitch": (str(pitch), pitch),
         "yaw": (str(yaw), yaw),
         "text": (text, text),
         "question": (rng.choice(v["questions"]), None),
         "topic": (rng.choice(v["topics"]), None),
     }
+    if "indirect_questions" in v:  # edition 2 on: later slots, so edition 1's draws stay as they were
+        values["iq"] = tuple(rng.choice(v["indirect_questions"]))
+        values["location2"] = (rng.choice([n for n in _LOCATIONS if n not in location]), None)
+    return values
 
 
 def _resolve(template: Any, values: dict[str, tuple[str, Any]]) -> Any:
@@ -189,3 +219,16 @@ def _distance(cm: int, rng: random.Random) -> str:
 
 def _degrees(degrees: int, rng: random.Random) -> str:
     return rng.choice((f"{degrees} degrees", f"{degrees}°", f"{degrees} deg", f"{degrees} degrees"))
+
+
+def _distance_de(cm: int, rng: random.Random) -> str:
+    options = [f"{cm} cm", f"{cm} Zentimeter"]
+    if cm % 100 == 0:
+        options += [f"{cm // 100} Meter", f"{cm // 100} m"] + (["einen Meter"] if cm == 100 else [])
+    if cm == 50:
+        options.append("einen halben Meter")
+    return rng.choice(options)
+
+
+def _degrees_de(degrees: int, rng: random.Random) -> str:
+    return rng.choice((f"{degrees} Grad", f"{degrees}°", f"{degrees} Grad"))

@@ -5,6 +5,12 @@ label template and phrases; ``{slot}`` in a phrase is filled with a value and
 ``"$slot"`` / ``"-$slot"`` in the label becomes the same value (negated).
 ``phrases/values.json`` holds what slots draw from (texts, questions,
 topics, distances, angles) and the connection words.
+
+The banks come in editions so that every committed data file stays
+reproducible: edition 1 is the three files above; edition 2 adds
+``phrases/edition2.json`` (more kinds, phrases and values, merged into
+edition 1's) and a German bank, ``phrases/german.json`` (its own kinds; its
+value lists replace edition 1's, the numbers are inherited).
 """
 
 from __future__ import annotations
@@ -17,11 +23,12 @@ from typing import Any
 
 from .exceptions import PhraseBankError
 
-__all__ = ["SLOTS", "PhraseBank", "PhraseKind", "load_phrase_bank"]
+__all__ = ["EDITIONS", "LATEST_EDITION", "SLOTS", "PhraseBank", "PhraseKind", "load_phrase_bank"]
 
 #: Slots a phrase may use.
 SLOTS = (
     "location",
+    "location2",
     "d1",
     "d2",
     "x",
@@ -32,9 +39,14 @@ SLOTS = (
     "yaw",
     "text",
     "question",
+    "iq",
     "topic",
     "actions",
 )
+#: The editions :func:`load_phrase_bank` knows.
+EDITIONS = (1, 2)
+#: The edition new data is made from.
+LATEST_EDITION = 2
 _SLOT = re.compile(r"\{(\w+)\}")
 _VALUE_LISTS = (
     "texts",
@@ -71,23 +83,63 @@ class PhraseBank:
     """Instruction kinds by name."""
     events: dict[str, PhraseKind]
     """Event kinds by name; their phrases hold an ``{actions}`` slot."""
-    values: dict[str, list[Any]]
-    """Slot values and connection words (``values.json``)."""
+    values: dict[str, Any]
+    """Slot values and connection words (``values.json``); ``language`` names a bank's language."""
+    german: PhraseBank | None = None
+    """The German bank drawn from for a share of the samples (edition 2 on), or None."""
 
 
-def load_phrase_bank() -> PhraseBank:
-    """The packaged phrase banks, checked (unknown slots, empty lists, events without ``{actions}``)."""
-    instructions = _kinds(_read("instructions.json"), "instructions.json")
-    events = _kinds(_read("events.json"), "events.json")
-    for kind in events.values():
+def load_phrase_bank(edition: int = LATEST_EDITION) -> PhraseBank:
+    """The packaged banks of ``edition``, checked (unknown slots, empty lists, no ``{actions}``)."""
+    if edition not in EDITIONS:
+        raise PhraseBankError(f"unknown phrase bank edition {edition!r}; known: {EDITIONS}", edition=edition)
+    instructions, events, values = _read("instructions.json"), _read("events.json"), _read("values.json")
+    german = None
+    if edition >= 2:
+        extra = _read("edition2.json")
+        instructions = _merged_kinds(instructions, extra.get("instructions", {}), "edition2.json")
+        events = _merged_kinds(events, extra.get("events", {}), "edition2.json")
+        values = _merged_values(values, extra.get("values", {}))
+        de = _read("german.json")
+        german = _bank(
+            de.get("instructions", {}), de.get("events", {}), {**values, **de.get("values", {})}, None
+        )
+    return _bank(instructions, events, values, german)
+
+
+def _bank(instructions: dict, events: dict, values: dict[str, Any], german: PhraseBank | None) -> PhraseBank:
+    kinds = _kinds(instructions, "instructions"), _kinds(events, "events")
+    if not kinds[0] or not kinds[1]:
+        raise PhraseBankError(
+            "a phrase bank needs instruction and event kinds", language=values.get("language")
+        )
+    for kind in kinds[1].values():
         missing = [p for p in kind.phrases if "{actions}" not in p]
         if missing:
             raise PhraseBankError(f"event phrases without {{actions}}: {missing[:3]}", kind=kind.name)
-    values = _read("values.json")
     absent = [name for name in _VALUE_LISTS if not values.get(name)]
     if absent:
-        raise PhraseBankError(f"values.json lacks non-empty lists {absent}", missing=absent)
-    return PhraseBank(instructions, events, values)
+        raise PhraseBankError(f"values lack non-empty lists {absent}", missing=absent)
+    return PhraseBank(*kinds, values, german)
+
+
+def _merged_kinds(base: dict[str, Any], extra: dict[str, Any], file: str) -> dict[str, Any]:
+    """``base`` with ``extra``'s kinds added; a kind in both keeps its label and gains the phrases."""
+    merged = dict(base)
+    for name, entry in extra.items():
+        if name in merged and merged[name].get("label") != entry.get("label"):
+            raise PhraseBankError(f"{file}: kind {name!r} changes its label", file=file, kind=name)
+        phrases = [*merged.get(name, {}).get("phrases", []), *entry.get("phrases", [])]
+        merged[name] = {"label": entry.get("label"), "phrases": phrases}
+    return merged
+
+
+def _merged_values(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """Lists in both are joined; anything else in ``extra`` is added."""
+    merged = dict(base)
+    for name, value in extra.items():
+        merged[name] = [*base[name], *value] if isinstance(base.get(name), list) else value
+    return merged
 
 
 def _read(name: str) -> dict[str, Any]:
