@@ -140,6 +140,27 @@ async def test_a_file_of_another_configuration_is_refused_and_left_alone(tmp_pat
     assert (tmp_path / "run.json").read_bytes() == before
 
 
+async def test_a_file_made_under_another_guide_schema_is_refused(tmp_path, monkeypatch):
+    # regression: a guided file made under the faulty coordinate guide would have resumed under the fixed one
+    await run_evaluation(config(tmp_path, limit=2), ScriptedBackend())
+    recorded = json.loads((tmp_path / "run.json").read_text())["schema_sha256"]
+    assert recorded == runner_package.schema_digest(runner_package.schema_for(config(tmp_path)))
+    changed = {"type": "array", "items": {}}
+    monkeypatch.setattr("txrobot.llm.runner.runner.schema_for", lambda _config: changed)
+    with pytest.raises(ConfigMismatch, match="schema_sha256: file has") as caught:
+        await run_evaluation(config(tmp_path, limit=3), ScriptedBackend())
+    assert set(caught.value.differences) == {"schema_sha256"}
+
+
+async def test_a_file_from_before_schema_digests_is_resumed_and_gains_one(tmp_path):
+    await run_evaluation(config(tmp_path, limit=2), ScriptedBackend())
+    document = json.loads((tmp_path / "run.json").read_text())
+    del document["schema_sha256"]
+    (tmp_path / "run.json").write_text(json.dumps(document))
+    await run_evaluation(config(tmp_path, limit=3), ScriptedBackend())
+    assert json.loads((tmp_path / "run.json").read_text())["schema_sha256"] is not None
+
+
 async def test_unguided_runs_send_no_schema_and_ignore_the_guide_name(tmp_path):
     backend = ScriptedBackend()
     await run_evaluation(config(tmp_path, limit=2, guided=False, guide="llguidance"), backend)

@@ -11,7 +11,7 @@ from .aggregate import Group, Summary, summarize
 from .compare import Comparison, compare_results, format_comparison
 from .config import BACKENDS, IDENTITY_FIELDS, RunConfig
 from .exceptions import ConfigMismatch, GenerationFailed, ResultFileError, RunnerError, SelectionError
-from .factory import local_model_config, make_backend, schema_for
+from .factory import local_model_config, make_backend, schema_digest, schema_for
 from .report import write_report
 from .results import FORMAT, VERSION, ItemResult, ResultFile, load_results
 from .runner import open_result_file, run_evaluation
@@ -43,6 +43,7 @@ __all__ = [
     "make_backend",
     "open_result_file",
     "run_evaluation",
+    "schema_digest",
     "schema_for",
     "select_items",
     "summarize",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -12,7 +14,7 @@ from ..backends import Backend, LocalBackend, LocalModelConfig, OpenAICompatible
 from ..vocabulary import response_schema
 from .config import RunConfig
 
-__all__ = ["make_backend", "schema_for"]
+__all__ = ["make_backend", "schema_digest", "schema_for"]
 
 
 def make_backend(config: RunConfig) -> Backend:
@@ -44,3 +46,10 @@ def schema_for(config: RunConfig) -> dict[str, Any] | None:
     locations limited to the map's (the runner's prompt names the default map).
     """
     return response_schema(bounded=True, locations=DEFAULT_LOCATIONS) if config.guided else None
+
+
+def schema_digest(schema: dict[str, Any] | None) -> str | None:
+    """SHA-256 of a guide's schema (canonical JSON), recorded so results of another guide are not mixed."""
+    if schema is None:
+        return None
+    return hashlib.sha256(json.dumps(schema, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

@@ -6,6 +6,7 @@ Layout (``format`` ``txrobot-eval-results``, ``version`` 1)::
      "label": "SmolLM2-135M default outlines_core",
      "config": {...every RunConfig field...},
      "evalset_sha256": "...",           # of the packaged set, so a changed set is noticed
+     "schema_sha256": "..." | null,     # of the guide's JSON schema (null: unguided); absent in old files
      "planned": 133,                    # items selected when the run last started (after --limit)
      "available": 133,                  # items the filters select before --limit
      "started": "...", "updated": "...", "complete": false,
@@ -74,6 +75,8 @@ class ResultFile:
     """Short name of the run for reports."""
     evalset_sha256: str
     """Digest of the evaluation set the run used."""
+    schema_sha256: str | None = None
+    """Digest of the guide's JSON schema (None: unguided, or a file from before it was recorded)."""
     planned: int = 0
     """Items selected when the run last started (after ``--limit``)."""
     available: int = 0
@@ -150,6 +153,7 @@ def _from_json(data: Any, path: Path) -> ResultFile:
             config=dict(data["config"]),
             label=str(data["label"]),
             evalset_sha256=str(data["evalset_sha256"]),
+            schema_sha256=None if data.get("schema_sha256") is None else str(data["schema_sha256"]),
             planned=int(data["planned"]),
             available=int(data.get("available", data["planned"])),  # absent in the first files
             started=str(data["started"]),
@@ -182,6 +186,7 @@ def _header(result_file: ResultFile) -> dict[str, Any]:
         "label": result_file.label,
         "config": result_file.config,
         "evalset_sha256": result_file.evalset_sha256,
+        "schema_sha256": result_file.schema_sha256,
         "planned": result_file.planned,
         "available": result_file.available,
         "started": result_file.started,

@@ -23,7 +23,7 @@ from ..evalset import EvalItem
 from ..parsing import Environment
 from .config import RunConfig
 from .exceptions import ConfigMismatch, GenerationFailed
-from .factory import schema_for
+from .factory import schema_digest, schema_for
 from .results import ResultFile, load_results
 from .scoring import evaluate_answer
 from .selection import evalset_digest, select_items
@@ -71,12 +71,13 @@ async def run_evaluation(
 def open_result_file(config: RunConfig, *, planned: int) -> ResultFile:
     """The existing result file at ``config.output`` (same configuration only) or a new, unsaved one."""
     path = Path(config.output)
-    digest = evalset_digest()
+    digest, schema = evalset_digest(), schema_digest(schema_for(config))
     if not path.exists():
-        return ResultFile(path, config.to_json(), config.label, digest, planned=planned)
+        return ResultFile(path, config.to_json(), config.label, digest, schema, planned=planned)
     existing = load_results(path)
-    _check_same_run(existing, config, digest)
+    _check_same_run(existing, config, digest, schema)
     existing.config, existing.label, existing.planned = config.to_json(), config.label, planned
+    existing.schema_sha256 = schema
     return existing
 
 
@@ -110,7 +111,7 @@ async def _run_batch(config: RunConfig, backend: Backend, batch: list[EvalItem],
     out.save()
 
 
-def _check_same_run(existing: ResultFile, config: RunConfig, digest: str) -> None:
+def _check_same_run(existing: ResultFile, config: RunConfig, digest: str, schema: str | None) -> None:
     now = config.identity()
     differences = {
         name: (existing.config.get(name), value)
@@ -119,6 +120,9 @@ def _check_same_run(existing: ResultFile, config: RunConfig, digest: str) -> Non
     }
     if existing.evalset_sha256 != digest:
         differences["evalset_sha256"] = (existing.evalset_sha256, digest)
+    # files from before the digest was recorded hold None; they are adopted rather than refused
+    if existing.schema_sha256 is not None and existing.schema_sha256 != schema:
+        differences["schema_sha256"] = (existing.schema_sha256, schema)
     if differences:
         details = "; ".join(
             f"{name}: file has {old!r}, now {new!r}" for name, (old, new) in differences.items()
