@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import random
 import re
@@ -18,6 +19,7 @@ from txrobot.llm.training.dataset import (
     generate_dataset,
     near_duplicates,
     read_dataset,
+    write_dataset,
 )
 from txrobot.llm.training.exceptions import DatasetError, NearDuplicate, PhraseBankError
 from txrobot.llm.training.generator import _fill
@@ -53,6 +55,29 @@ def test_committed_data_is_what_its_seed_generates():
     meta = json.loads(TRAIN_FILE.with_name("train.meta.json").read_text())
     regenerated = generate_dataset(meta["count"], meta["seed"], edition=meta["edition"])
     assert [s.to_json() for s in regenerated] == [s.to_json() for s in read_dataset()]
+
+
+@pytest.mark.parametrize(
+    "seed, edition, sha256",
+    [
+        pytest.param(
+            2027, 1, "7e4680fe93085969448b60d4e4cd0fba7778c8d67285f11b3d9a7ababa5a2ffd", id="epoch-3"
+        ),
+        pytest.param(
+            2028, 1, "2d0d792091511c269670d0f4559317e24c4f9cc0004d074ac98133c3ececb299", id="epoch-4"
+        ),
+        pytest.param(
+            2029, 2, "aed2cdb27ea0c47e0261e4f5bee9e3fcb2187f9b63d6563e6820b65596264fce", id="epoch-5"
+        ),
+    ],
+)
+def test_the_data_of_each_later_epoch_regenerates_from_its_seed_and_edition(
+    tmp_path: Path, seed: int, edition: int, sha256: str
+):
+    # the adapter READMEs give these commands; a change to a bank edition must not change their data
+    path = tmp_path / "train.jsonl"
+    write_dataset(generate_dataset(700, seed, edition=edition), path, {"seed": seed})
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == sha256
 
 
 def test_committed_data_has_700_distinct_prompts_whose_human_text_matches_the_label():
