@@ -303,6 +303,6 @@ def test_eval_run_uses_the_embedded_adapter_unless_told_otherwise(
     assert cli.main(["eval", "run", "--limit", "1", "--quiet", "--out", str(out), *extra]) == 0
     if expected == "embedded":
         assert seen[0].adapter == str(DEFAULT_ADAPTER.relative_to(DEFAULT_ADAPTER.parents[3]))
-        assert "smollm2-135m-r8-4ep" in json.loads(out.read_text())["config"]["adapter"]
+        assert "smollm2-135m-r8-5ep" in json.loads(out.read_text())["config"]["adapter"]
     else:
         assert seen[0].adapter == expected

@@ -12,7 +12,7 @@ from pathlib import Path
 __all__ = ["DEFAULT_ADAPTER", "default_adapter"]
 
 #: The adapter ``txrobot train run`` made for the embedded model (see its README for the command).
-DEFAULT_ADAPTER = Path(__file__).resolve().parents[1] / "training" / "adapters" / "smollm2-135m-r8-4ep"
+DEFAULT_ADAPTER = Path(__file__).resolve().parents[1] / "training" / "adapters" / "smollm2-135m-r8-5ep"
 
 
 def default_adapter() -> Path | None:
