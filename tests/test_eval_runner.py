@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +13,7 @@ import pytest
 from txrobot import cli
 from txrobot.llm import runner as runner_package
 from txrobot.llm.backends import Backend, GenerationRequest, Message
-from txrobot.llm.evalset import CATEGORIES, SUBCATEGORIES, EvalItem, load_evaluation_set
+from txrobot.llm.evalset import CATEGORIES, DATA_FILE, SUBCATEGORIES, EvalItem, load_evaluation_set
 from txrobot.llm.metric import score
 from txrobot.llm.runner import (
     ConfigMismatch,
@@ -161,6 +162,18 @@ async def test_a_file_from_before_schema_digests_is_resumed_and_gains_one(tmp_pa
     assert json.loads((tmp_path / "run.json").read_text())["schema_sha256"] is not None
 
 
+async def test_another_evaluation_set_file_is_run_and_a_changed_one_refused(tmp_path):
+    lines = (files("txrobot.llm.evalset") / DATA_FILE).read_text().splitlines()
+    evalset = tmp_path / "mine.jsonl"
+    evalset.write_text("\n".join(lines[:3]) + "\n")
+    result = await run_evaluation(config(tmp_path, evalset=evalset), ScriptedBackend())
+    assert [r.id for r in result.results] == [item.id for item in ITEMS[:3]] and result.available == 3
+    assert result.evalset_sha256 == runner_package.evalset_digest(evalset) != runner_package.evalset_digest()
+    evalset.write_text("\n".join(lines[:4]) + "\n")
+    with pytest.raises(ConfigMismatch, match="evalset_sha256"):
+        await run_evaluation(config(tmp_path, evalset=evalset), ScriptedBackend())
+
+
 async def test_unguided_runs_send_no_schema_and_ignore_the_guide_name(tmp_path):
     backend = ScriptedBackend()
     await run_evaluation(config(tmp_path, limit=2, guided=False, guide="llguidance"), backend)
@@ -248,6 +261,14 @@ def test_the_cli_explains_bad_input(tmp_path, capsys):
         (["eval", "compare", str(tmp_path / "bad.json"), str(tmp_path / "bad.json")], "not JSON"),
         (["eval", "compare", str(tmp_path / "other.json"), str(tmp_path / "bad.json")], "not a txrobot"),
         (["eval", "run", "--category", "Nope", "--out", str(tmp_path / "x.json")], "unknown category 'Nope'"),
+        (
+            ["eval", "run", "--set", str(tmp_path / "no.jsonl"), "--out", str(tmp_path / "x.json")],
+            "cannot read",
+        ),
+        (
+            ["eval", "run", "--set", str(tmp_path / "bad.json"), "--out", str(tmp_path / "x.json")],
+            "bad.json:1",
+        ),
     ]
     for argv, message in cases:
         assert cli.main(argv) == 2

@@ -6,11 +6,12 @@ import hashlib
 import json
 import random
 import re
+from importlib.resources import files
 from pathlib import Path
 
 import pytest
 
-from txrobot.llm.evalset import load_evaluation_set
+from txrobot.llm.evalset import load_evaluation_set, named_locations
 from txrobot.llm.sentences import describe
 from txrobot.llm.training.dataset import (
     NEAR_DUPLICATE,
@@ -55,6 +56,11 @@ def test_committed_data_is_what_its_seed_generates():
     meta = json.loads(TRAIN_FILE.with_name("train.meta.json").read_text())
     regenerated = generate_dataset(meta["count"], meta["seed"], edition=meta["edition"])
     assert [s.to_json() for s in regenerated] == [s.to_json() for s in read_dataset()]
+
+
+#: (seed, edition) of the data of epochs 3-5 of the default adapter (1 and 2: the committed file).
+EPOCH_DATA = ((2027, 1), (2028, 1), (2029, 2))
+HELD_OUT_FILE = files("txrobot.llm.evalset") / "heldout_basic.jsonl"
 
 
 @pytest.mark.parametrize(
@@ -193,3 +199,16 @@ def test_two_named_locations_in_one_phrase_are_different_places():
         first, second = (i["LoomoDrivesTo"]["NamedLocation"] for i in label)
         assert first != second and first in text and second in text
         assert "the T" not in text
+
+
+def test_held_out_basic_prompts_are_near_no_training_or_evaluation_prompt():
+    # the held-out set measures generalisation blind: written apart from the banks, after epoch 5
+    held_out = load_evaluation_set(HELD_OUT_FILE)
+    assert len(held_out) == 25 and {i.subcategory for i in held_out} == {"Basic Evaluation"}
+    assert {n for i in held_out for n in named_locations(i.label)} <= set(DEFAULT_LOCATIONS)
+    trained = [s.prompt for s in read_dataset()] + [
+        s.prompt for seed, edition in EPOCH_DATA for s in generate_dataset(700, seed, edition=edition)
+    ]
+    prompts = [i.prompt for i in held_out]
+    assert not near_duplicates(trained, prompts), near_duplicates(trained, prompts)[:3]
+    assert not near_duplicates(prompts, [i.prompt for i in load_evaluation_set()])

@@ -65,6 +65,10 @@ def _add_run(actions: argparse._SubParsersAction) -> None:
     run.add_argument("--limit", type=_positive, default=None, help="at most N items")
     run.add_argument("--max-tokens", type=_positive, default=192, help="tokens per answer (default 192)")
     run.add_argument("--batch", type=_positive, default=8, help="prompts per backend call (default 8)")
+    run.add_argument(
+        "--set", dest="evalset", default=None,
+        help="a JSONL evaluation set in the packaged format (default: the packaged 133 items)",
+    )  # fmt: skip
     run.add_argument("--out", required=True, help="the JSON result file (resumed if it exists)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -112,6 +116,7 @@ def _run(args: argparse.Namespace) -> int:
         limit=args.limit,
         max_tokens=args.max_tokens,
         batch=args.batch,
+        evalset=Path(args.evalset) if args.evalset else None,
     )
     select_items(config)  # bad filters fail here, before a model loads
     backend = make_backend(config)

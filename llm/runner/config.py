@@ -56,6 +56,8 @@ class RunConfig:
     """Token limit per answer; a longer answer is cut and usually does not parse."""
     batch: int = 8
     """Prompts sent to the backend per call (the local backend decodes them together)."""
+    evalset: Path | None = None
+    """A JSONL evaluation set in the packaged set's format (None: the packaged 133-item set)."""
 
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "backend", self.backend, f"one of {', '.join(BACKENDS)}")

@@ -71,7 +71,7 @@ async def run_evaluation(
 def open_result_file(config: RunConfig, *, planned: int) -> ResultFile:
     """The existing result file at ``config.output`` (same configuration only) or a new, unsaved one."""
     path = Path(config.output)
-    digest, schema = evalset_digest(), schema_digest(schema_for(config))
+    digest, schema = evalset_digest(config.evalset), schema_digest(schema_for(config))
     if not path.exists():
         return ResultFile(path, config.to_json(), config.label, digest, schema, planned=planned)
     existing = load_results(path)
