@@ -57,9 +57,7 @@ def test_tokenizer_without_a_template_gets_plain_turns():
     ("messages", "expected"),
     [
         pytest.param([Message("user", "hi")], [Message("user", "hi")], id="no-system"),
-        pytest.param(
-            [Message("system", "S")], [Message("user", "Context:\nS")], id="system-only"
-        ),
+        pytest.param([Message("system", "S")], [Message("user", "Context:\nS")], id="system-only"),
         pytest.param(
             [Message("system", "S"), Message("user", "U"), Message("assistant", "A")],
             [Message("user", "Context:\nS\n\nRequest:\nU"), Message("assistant", "A")],

@@ -23,7 +23,7 @@ from txrobot.llm.training.dataset import (
     write_dataset,
 )
 from txrobot.llm.training.exceptions import DatasetError, NearDuplicate, PhraseBankError
-from txrobot.llm.training.generator import _fill
+from txrobot.llm.training.generator import GeneratorSettings, _fill
 from txrobot.llm.training.phrasebank import load_phrase_bank
 from txrobot.services.parameters import DEFAULT_LOCATIONS
 
@@ -212,3 +212,16 @@ def test_held_out_basic_prompts_are_near_no_training_or_evaluation_prompt():
     prompts = [i.prompt for i in held_out]
     assert not near_duplicates(trained, prompts), near_duplicates(trained, prompts)[:3]
     assert not near_duplicates(prompts, [i.prompt for i in load_evaluation_set()])
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        pytest.param("length_decay", 0.0, id="zero-decay"),
+        pytest.param("german_share", 1.5, id="share-above-one"),
+        pytest.param("max_event_actions", 0, id="no-actions"),
+    ],
+)
+def test_out_of_range_generator_settings_are_refused(field: str, value: float):
+    with pytest.raises(ValueError, match=f"GeneratorSettings.{field} is out of range"):
+        GeneratorSettings(**{field: value})

@@ -21,12 +21,11 @@ from ..sentences import describe
 from ..vocabulary import Response
 from .phrasebank import PhraseBank, PhraseKind
 
-_LOCATIONS = sorted(DEFAULT_LOCATIONS)
-
 __all__ = ["EDITION_SETTINGS", "GeneratorSettings", "Sample", "draw_sample"]
 
 _SLOT = re.compile(r"\{(\w+)\}")
 _JOINERS = (" and ", " and then ", ", then ")
+_LOCATIONS = sorted(DEFAULT_LOCATIONS)
 # the phrase kinds a LoomoBadUserResponseReceived event needs before it (a wait for an answer)
 _WAITS = ("ask_yes", "ask_no", "wait_yes", "wait_no", "ask_whether_yes", "ask_whether_no")
 
@@ -49,6 +48,19 @@ class GeneratorSettings:
     """Most phrases in one event clause."""
     german_share: float = 0.0
     """Probability that a sample is drawn from the bank's German bank (0: never; no draw is made)."""
+
+    def __post_init__(self) -> None:
+        for name, value, ok in (
+            ("max_direct", self.max_direct, self.max_direct >= 1),
+            ("max_events", self.max_events, self.max_events >= 1),
+            ("max_event_actions", self.max_event_actions, self.max_event_actions >= 1),
+            ("length_decay", self.length_decay, 0 < self.length_decay <= 1),
+            ("event_share", self.event_share, 0 <= self.event_share <= 1),
+            ("direct_with_events", self.direct_with_events, 0 <= self.direct_with_events <= 1),
+            ("german_share", self.german_share, 0 <= self.german_share <= 1),
+        ):
+            if not ok:
+                raise ValueError(f"GeneratorSettings.{name} is out of range: {value!r}")
 
 
 @dataclass(frozen=True)
