@@ -1,0 +1,5 @@
+"""Code shared by the services, the robot nodes, the twin and the client."""
+
+from .exceptions import TxrobotError
+
+__all__ = ["TxrobotError"]

@@ -12,11 +12,9 @@ change nothing.
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import functools
 import json
-import logging
 from collections.abc import Awaitable, Callable
 from typing import Any
 
@@ -24,13 +22,19 @@ from txrobot.idl import txrobot_thrift as _t
 from txrobot.services.exceptions import InvalidArgument, ServiceError, UnknownEventType, UnknownRobot
 from txrobot.services.resource import ResourceService
 from txrobot.shared._thrift import CONNECTION_ERRORS, ThriftClient, ThriftServer
-from txrobot.shared.bus import Bus, InvalidTopic, Subscription, SubscriptionClosed
+from txrobot.shared.bus import Bus, InvalidTopic
 from txrobot.shared.catalogue import Catalogue, default_catalogue
-from txrobot.shared.models import Event, Lease, Task, model_to_thrift, thrift_to_model
+from txrobot.shared.models import Lease, model_to_thrift, thrift_to_model
+from txrobot.shared.robot.bus_protocol import (
+    CommandServer,
+    StartReply,
+    StartTask,
+    TaskProgress,
+    publish_progress,
+    publish_result,
+)
 
 __all__ = ["RobotBridge"]
-
-log = logging.getLogger(__name__)
 
 
 def _refusing(method: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[Any]]:
@@ -49,64 +53,38 @@ def _refusing(method: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[
 
 
 class _Session:
-    """One registered robot: a client to its RobotNode server and the command forwarders."""
+    """One registered robot: a client to its RobotNode server, fed the robot's bus commands."""
 
     def __init__(self, bus: Bus, robot: str, resource_ids: set[str], client: ThriftClient) -> None:
         self.robot = robot
         self.resource_ids = resource_ids
         self.client = client
-        self._bus = bus
-        commands = bus.subscribe(f"robot.{robot}.task.*", maxsize=4096, owner=None)
-        leases = bus.subscribe("resource.leased", maxsize=65536, owner=None)
-        self._subscriptions = (commands, leases)
-        self._tasks = [
-            asyncio.create_task(self._serve(commands, self._on_command), name=f"bridge-{robot}-commands"),
-            asyncio.create_task(self._serve(leases, self._on_leased), name=f"bridge-{robot}-fence"),
-        ]
+        self._commands = CommandServer(bus, robot, self, source="gateway")
+        self._commands.start()
 
     async def close(self) -> None:
-        # Closing the subscriptions ends the loops even if a cancellation is lost
-        # (Python 3.11's wait_for can swallow one that races a completing call).
-        for subscription in self._subscriptions:
-            subscription.close()
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.wait(self._tasks, timeout=2)
+        await self._commands.close()
         self.client.close()
 
-    async def _on_command(self, event: Event) -> None:
-        if event.type.endswith(".task.start"):
-            await self._bus.reply(event, await self._start(event.payload), source="gateway")
-        elif event.type.endswith(".task.cancel"):
-            with contextlib.suppress(*CONNECTION_ERRORS, TimeoutError):
-                await self.client.call("cancelTask", str(event.payload.get("run_id", "")))
+    # -- CommandHandler: bus commands become RobotNode calls -------------------
 
-    async def _start(self, payload: dict[str, Any]) -> dict[str, Any]:
+    async def start_run(self, command: StartTask) -> StartReply:
         try:
-            task = model_to_thrift(Task.model_validate(payload["task"]))
-            leases = [model_to_thrift(Lease.model_validate(item)) for item in payload["leases"]]
-            reply = await self.client.call("startTask", str(payload["run_id"]), task, leases)
+            task = model_to_thrift(command.task)
+            leases = [model_to_thrift(lease) for lease in command.leases]
+            reply = await self.client.call("startTask", command.run_id, task, leases)
         except (*CONNECTION_ERRORS, TimeoutError) as exc:
-            return {"accepted": False, "reason": f"robot {self.robot!r} unreachable: {exc!r}"}
-        except (KeyError, TypeError, ValueError) as exc:
-            return {"accepted": False, "reason": f"bad command: {exc}"}
-        return {"accepted": bool(reply.accepted), "reason": reply.reason or ""}
+            return StartReply(accepted=False, reason=f"robot {self.robot!r} unreachable: {exc!r}")
+        return StartReply(accepted=bool(reply.accepted), reason=reply.reason or "")
 
-    async def _on_leased(self, event: Event) -> None:
-        lease = event.payload.get("lease", {})
-        if lease.get("resource_id") in self.resource_ids:
-            with contextlib.suppress(*CONNECTION_ERRORS, TimeoutError, ValueError):
-                await self.client.call("leaseChanged", model_to_thrift(Lease.model_validate(lease)))
+    async def cancel_run(self, run_id: str) -> None:
+        with contextlib.suppress(*CONNECTION_ERRORS, TimeoutError):
+            await self.client.call("cancelTask", run_id)
 
-    @staticmethod
-    async def _serve(subscription: Subscription, handler: Callable[[Event], Awaitable[None]]) -> None:
-        with contextlib.suppress(SubscriptionClosed):
-            async with subscription:
-                async for event in subscription:
-                    try:
-                        await handler(event)
-                    except Exception:  # one bad command must not stop the robot's session
-                        log.exception("forwarding %s failed", event.type)
+    async def observe_lease(self, lease: Lease) -> None:
+        if lease.resource_id in self.resource_ids:
+            with contextlib.suppress(*CONNECTION_ERRORS, TimeoutError):
+                await self.client.call("leaseChanged", model_to_thrift(lease))
 
 
 class RobotBridge:
@@ -181,14 +159,13 @@ class RobotBridge:
     @_refusing
     async def reportProgress(self, robot: str, run_id: str, fraction: float, message: str) -> None:
         self._session(robot)
-        payload = {"run_id": run_id, "fraction": max(0.0, min(1.0, fraction)), "message": message[:500]}
-        await self._bus.publish(f"robot.{robot}.task.progress", payload, source=robot)
+        progress = TaskProgress(run_id=run_id, fraction=fraction, message=message)
+        await publish_progress(self._bus, robot, progress)
 
     @_refusing
     async def reportResult(self, robot: str, result: Any) -> None:
         self._session(robot)
-        parsed = thrift_to_model(result)
-        await self._bus.publish(f"robot.{robot}.task.result", parsed.model_dump(mode="json"), source=robot)
+        await publish_result(self._bus, robot, thrift_to_model(result))
 
     @_refusing
     async def publishEvent(self, robot: str, event: Any) -> None:

@@ -1,14 +1,9 @@
-"""Task commands over the bus.
+"""Task commands over the bus: the server side of :mod:`txrobot.shared.robot.bus_protocol`.
 
-Protocol (topics, payloads):
-
-* ``robot.<robot>.task.start`` (request): ``{run_id, task, leases}``; the node
-  replies ``{accepted: bool, reason}``; it refuses a lease whose epoch is older
-  than the newest it has seen for that resource.
-* ``robot.<robot>.task.cancel``: ``{run_id}``; the node stops the task and
-  reports it CANCELLED.
-* ``robot.<robot>.task.result``: ``{run_id, status, reason, output}`` (a
-  :class:`~txrobot.shared.models.TaskResult`), published by the node.
+Every run is a :class:`StartTask` request to the robot; a refusal or no
+answer in time is a FAILED result at once; otherwise the run's result
+arrives on the robot's result topic. Cancelling sends a :class:`CancelTask`
+and waits a while for the node's CANCELLED result.
 """
 
 from __future__ import annotations
@@ -17,8 +12,17 @@ import asyncio
 import contextlib
 from collections.abc import Sequence
 
-from txrobot.shared.bus import Bus, RequestTimeout, SubscriptionClosed
+from txrobot.shared.bus import Bus, RequestTimeout, Subscription, SubscriptionClosed
 from txrobot.shared.models import Lease, Task, TaskResult, TaskStatus
+from txrobot.shared.robot.bus_protocol import (
+    RESULTS_PATTERN,
+    CancelTask,
+    StartReply,
+    StartTask,
+    cancel_topic,
+    result_of,
+    start_topic,
+)
 
 from .dispatcher import TaskDispatcher
 
@@ -40,7 +44,7 @@ class BusTaskDispatcher(TaskDispatcher):
 
     async def start(self) -> None:
         if self._reader is None:
-            results = self._bus.subscribe("robot.*.task.result", maxsize=65536, owner=None)
+            results = self._bus.subscribe(RESULTS_PATTERN, maxsize=65536, owner=None)
             self._reader = asyncio.create_task(self._read(results), name="task-results")
 
     async def stop(self) -> None:
@@ -76,23 +80,22 @@ class BusTaskDispatcher(TaskDispatcher):
     async def _send_start(
         self, robot: str, task: Task, leases: Sequence[Lease], run_id: str
     ) -> TaskResult | None:
-        payload = {
-            "run_id": run_id,
-            "task": task.model_dump(mode="json"),
-            "leases": [lease.model_dump(mode="json") for lease in leases],
-        }
+        command = StartTask(run_id=run_id, task=task, leases=list(leases))
         try:
             reply = await self._bus.request(
-                f"robot.{robot}.task.start", payload, timeout=self.start_timeout, source="transaction"
+                start_topic(robot),
+                command.model_dump(mode="json"),
+                timeout=self.start_timeout,
+                source="transaction",
             )
         except RequestTimeout:
             return TaskResult(
                 run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} did not answer"
             )
-        if not reply.payload.get("accepted"):
-            reason = str(reply.payload.get("reason", "refused"))
+        answer = _reply_of(reply.payload)
+        if not answer.accepted:
             return TaskResult(
-                run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} refused: {reason}"
+                run_id=run_id, status=TaskStatus.FAILED, reason=f"robot {robot!r} refused: {answer.reason}"
             )
         return None
 
@@ -100,23 +103,23 @@ class BusTaskDispatcher(TaskDispatcher):
         if future.done():
             return
         with contextlib.suppress(Exception):
-            await self._bus.publish(f"robot.{robot}.task.cancel", {"run_id": run_id}, source="transaction")
+            payload = CancelTask(run_id=run_id).model_dump()
+            await self._bus.publish(cancel_topic(robot), payload, source="transaction")
         with contextlib.suppress(TimeoutError, asyncio.CancelledError):
             await asyncio.wait_for(asyncio.shield(future), self.cancel_timeout)
 
-    async def _read(self, results) -> None:
+    async def _read(self, results: Subscription) -> None:
         with contextlib.suppress(SubscriptionClosed):
             async for event in results:
-                future = self._pending.get(str(event.payload.get("run_id", "")))
-                if future is None or future.done():
-                    continue
-                try:
-                    future.set_result(TaskResult.model_validate(event.payload))
-                except ValueError as exc:
-                    future.set_result(
-                        TaskResult(
-                            run_id=event.payload["run_id"],
-                            status=TaskStatus.FAILED,
-                            reason=f"bad result: {exc}",
-                        )
-                    )
+                result = result_of(event)
+                future = self._pending.get(result.run_id)
+                if future is not None and not future.done():
+                    future.set_result(result)
+
+
+def _reply_of(payload: dict) -> StartReply:
+    """A node's reply; one that does not parse is a refusal."""
+    try:
+        return StartReply.model_validate(payload)
+    except ValueError:
+        return StartReply(accepted=False, reason=str(payload.get("reason", "refused")))
