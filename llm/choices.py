@@ -12,6 +12,8 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+
 from .backends.base import Backend, GenerationRequest, Message
 from .exceptions import InvalidResponse
 from .parsing import Environment, check_response, parse_response
@@ -48,27 +50,22 @@ class ChoiceSettings:
             raise ValueError(f"max_tokens must be within 1..4096, got {self.max_tokens}")
 
 
-@dataclass(frozen=True)
-class Choice:
-    """One valid, distinct answer."""
+class Choice(BaseModel):
+    """One valid, distinct answer (as the API and the chat page show it: ``json`` is the answer)."""
+
+    model_config = ConfigDict(populate_by_name=True)
 
     index: int
     """Position among the choices (0 = the greedy answer, if valid)."""
-    response: Response
-    """The parsed answer."""
+    response: Response = Field(validation_alias=AliasChoices("json", "response"), serialization_alias="json")
+    """The parsed answer (``json`` in the API)."""
     sentences: list[str]
     """One human-readable sentence per entry."""
     temperatures: list[float]
     """The temperature of every generated answer merged into this one."""
 
-    @property
-    def json(self) -> list:
-        """The answer as JSON data (canonical form)."""
-        return self.response.model_dump(mode="json")
 
-
-@dataclass(frozen=True)
-class Rejected:
+class Rejected(BaseModel):
     """An answer that was filtered out."""
 
     text: str
@@ -140,12 +137,21 @@ def collect_choices(
             response = parse_response(answer)
             check_response(response, environment)
         except InvalidResponse as exc:
-            result.rejected.append(Rejected(answer, exc.reason, type(exc).__name__, temperature))
+            kind = type(exc).__name__
+            result.rejected.append(
+                Rejected(text=answer, reason=exc.message, kind=kind, temperature=temperature)
+            )
             continue
         key = json.dumps(response.model_dump(mode="json"), sort_keys=True)
         if key in by_key:
             result.choices[by_key[key]].temperatures.append(temperature)
             continue
         by_key[key] = len(result.choices)
-        result.choices.append(Choice(len(result.choices), response, describe(response), [temperature]))
+        choice = Choice(
+            index=len(result.choices),
+            response=response,
+            sentences=describe(response),
+            temperatures=[temperature],
+        )
+        result.choices.append(choice)
     return result

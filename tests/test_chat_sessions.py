@@ -24,23 +24,29 @@ from txrobot.services.chat import (
     TooManySessions,
     UnknownSession,
 )
+from txrobot.services.checked import Checked
 from txrobot.services.exceptions import TooManyRequests
 from txrobot.services.llm import LLMService, LLMServiceConfig
 from txrobot.services.parameters import DEFAULT_LOCATIONS
 from txrobot.shared.bus import InProcessBus
 from txrobot.shared.clock import ManualClock
+from txrobot.shared.verdict import Failure, FailureCode, Verdict
 
 
 class FakeRegistry:
     """Stands in for the transaction and trigger services: hands out ids."""
 
     def __init__(self, prefix: str) -> None:
+        self.weights: dict[str, Any] = {}
         self.prefix = prefix
-        self.registered: list[dict[str, Any]] = []
+        self.registered: list[Any] = []
         self._ids = itertools.count(1)
 
-    async def register(self, data: dict[str, Any]) -> SimpleNamespace:
-        self.registered.append(data)
+    def check(self, data: Any) -> Checked:
+        return Checked(data, self)
+
+    async def register(self, data: Checked) -> SimpleNamespace:
+        self.registered.append(data.value)
         return SimpleNamespace(id=f"{self.prefix}-{next(self._ids)}")
 
     async def remove(self, _id: str) -> None:
@@ -53,10 +59,10 @@ class FakeTwin:
     def __init__(self) -> None:
         self.passes: list[bool] = []
 
-    async def evaluate(self, transaction=None, triggers=()) -> Any:
+    async def evaluate(self, transaction=None, triggers=()) -> Verdict:
         passed = self.passes.pop(0) if self.passes else True
-        reasons = [] if passed else [{"code": "collision", "message": "Loomo hits the sofa"}]
-        return SimpleNamespace(passed=passed, model_dump=lambda **_: {"passed": passed, "reasons": reasons})
+        reasons = [] if passed else [Failure(code=FailureCode.COLLISION, message="Loomo hits the sofa")]
+        return Verdict(passed=passed, reasons=reasons)
 
 
 class FailingBackend(Backend):
@@ -123,7 +129,7 @@ async def test_picking_a_choice_shows_the_verdict_runs_it_and_returns_to_the_sta
     assert session.state is ChatState.START and session.choices == []
     assert message.kind is MessageKind.VERDICT and message.execution.executed
     assert "accepted choice 2" in message.text and "tx-1" in message.text
-    assert transactions.registered[0]["task_lists"][0]["tasks"][0]["parameters"] == {"location": "bedroom"}
+    assert transactions.registered[0].task_lists[0].tasks[0].parameters == {"location": "bedroom"}
 
 
 async def test_q_goes_back_to_the_start(chat):

@@ -54,7 +54,7 @@ async def test_chosen_plan_passes_the_twin_and_runs(plane, add_loomo):
     service = service_for(plane, ScriptedBackend([KITCHEN], cycle=True))
     record = await service.request("drive to the kitchen")
     execution = await service.choose(record.id, 0)
-    assert execution.executed and execution.verdict["passed"] is True
+    assert execution.executed and execution.verdict.passed is True
     assert record.state is RequestState.EXECUTED
     tx = await plane.transactions.get(execution.transaction)
     assert tx.label == record.id and tx.attributes == {"distance": ""}
@@ -69,7 +69,7 @@ async def test_plan_the_twin_rejects_does_not_run_and_the_user_may_pick_again(pl
     service = service_for(plane, ScriptedBackend([WALL, BEDROOM, BEDROOM]))
     record = await service.request("drive far away")
     rejected = await service.choose(record.id, 0)
-    assert not rejected.executed and rejected.verdict["passed"] is False
+    assert not rejected.executed and rejected.verdict.passed is False
     assert rejected.transaction is None and await plane.transactions.list() == []
     assert record.state is RequestState.READY
     accepted = await service.choose(record.id, 1)

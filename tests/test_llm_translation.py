@@ -153,7 +153,7 @@ async def test_direct_lists_become_parallel_task_lists_and_events_become_trigger
     )
     translation = translate(response, priority=7)
     assert not translation.emergency_stop
-    assert [len(tl["tasks"]) for tl in translation.transaction["task_lists"]] == [2, 1]
+    assert [len(tl.tasks) for tl in translation.transaction.task_lists] == [2, 1]
     registered = [await plane.triggers.register(t) for t in translation.triggers]
     assert [(t.event_type, t.filter) for t in registered] == [
         ("PersonDetected", {}),

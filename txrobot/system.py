@@ -74,12 +74,18 @@ class ControlPlane:
             config=self.config.transaction,
             weights={distance.name: distance},
         )
+        self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
         self.evaluation: EvaluationService | None = (
-            EvaluationService(self.world, self.resources, self.transactions, catalogue=self.catalogue)
+            EvaluationService(
+                self.world,
+                self.resources,
+                self.transactions,
+                catalogue=self.catalogue,
+                triggers=self.triggers,
+            )
             if self.config.twin
             else None
         )
-        self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
         self.links: list[InProcessLink] = []
 
     async def start(self) -> None:

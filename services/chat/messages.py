@@ -7,7 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from txrobot.services.llm import ChoiceView, Execution
+from txrobot.llm.choices import Choice
+from txrobot.services.llm import Execution
 
 __all__ = ["ChatMessage", "MessageKind"]
 
@@ -38,7 +39,7 @@ class ChatMessage(BaseModel):
     """Human-readable content."""
     request: str | None = None
     """The LLM request this message belongs to."""
-    choices: list[ChoiceView] = Field(default_factory=list)
+    choices: list[Choice] = Field(default_factory=list)
     """For ``choices``: what is offered (numbered from 1 on the page)."""
     execution: Execution | None = None
     """For ``verdict``: the outcome of the pick (verdict, transaction, triggers)."""

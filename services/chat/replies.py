@@ -34,8 +34,8 @@ def no_choices_text(record: RequestRecord) -> str:
 def execution_text(number: int, execution: Execution) -> str:
     """The twin's verdict on choice ``number`` and what was started."""
     verdict = execution.verdict
-    if verdict is not None and not verdict.get("passed", False):
-        reasons = "; ".join(r.get("message", str(r)) for r in verdict.get("reasons", [])) or "no reason given"
+    if verdict is not None and not verdict.passed:
+        reasons = "; ".join(reason.message for reason in verdict.reasons) or "no reason given"
         return f"The twin rejected choice {number}: {reasons}. Pick another choice or type q."
     checked = "The twin accepted" if verdict is not None else "No twin checked"
     started = [f"transaction {execution.transaction}"] if execution.transaction else []

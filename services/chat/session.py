@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from txrobot.services.llm import ChoiceView
+from txrobot.llm.choices import Choice
 
 from .exceptions import InvalidChatTransition
 from .messages import ChatMessage, MessageKind
@@ -25,7 +25,7 @@ class ChatSessionView(BaseModel):
     """Where the chat is in figure 4.2."""
     request: str | None
     """The LLM request whose choices are offered (while choosing)."""
-    choices: list[ChoiceView]
+    choices: list[Choice]
     """The choices on offer (empty unless choosing)."""
     messages: list[ChatMessage]
     """The transcript, oldest first (bounded)."""
@@ -38,7 +38,7 @@ class ChatSession:
         self.id = session_id
         self.state = ChatState.START
         self.request: str | None = None
-        self.choices: list[ChoiceView] = []
+        self.choices: list[Choice] = []
         self.last_active = now
         self._transcript: deque[ChatMessage] = deque(maxlen=max_transcript)
         self._seq = 0
@@ -55,7 +55,7 @@ class ChatSession:
             )
         self.state = target
 
-    def offer(self, request: str, choices: list[ChoiceView]) -> None:
+    def offer(self, request: str, choices: list[Choice]) -> None:
         """Enter ``choosing`` with ``choices`` of ``request``."""
         self.move(ChatState.CHOOSING, "offer")
         self.request, self.choices = request, list(choices)

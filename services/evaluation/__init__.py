@@ -1,8 +1,9 @@
 """Evaluation service: plans run on the MuJoCo digital twin before they run on the robots."""
 
+from txrobot.shared.verdict import Failure, FailureCode, TraceEntry, Verdict
+
 from .path_length import UNREACHABLE_CM, PathLengthDistance
 from .service import EvaluationConfig, EvaluationService
-from .verdict import Failure, FailureCode, TraceEntry, Verdict
 
 __all__ = [
     "UNREACHABLE_CM",

@@ -6,10 +6,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from txrobot.shared.models import Sharing, Transaction
+from txrobot.shared.verdict import Failure
 from txrobot.twin.exceptions import FailureCode
 
 from .path_length import PathLengthDistance
-from .verdict import Failure
 
 __all__ = ["Robot", "assign"]
 

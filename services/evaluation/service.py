@@ -12,17 +12,19 @@ from the current state.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 from pydantic import ValidationError
 
+from txrobot.services.checked import Checked
 from txrobot.services.exceptions import InvalidArgument, UnknownTaskKind
 from txrobot.services.resource import ResourceService
-from txrobot.services.transaction import TransactionService
+from txrobot.services.transaction import TransactionInput, TransactionService
+from txrobot.services.trigger import TriggerInput, TriggerService
 from txrobot.shared.catalogue import EMERGENCY_STOP, Catalogue
 from txrobot.shared.models import ResourceState, Transaction, Trigger
+from txrobot.shared.verdict import Failure, Verdict
 from txrobot.shared.world import WorldView
 from txrobot.twin import APARTMENT, Apartment, SimConfig, twin_map
 from txrobot.twin.exceptions import FailureCode
@@ -30,7 +32,6 @@ from txrobot.twin.exceptions import FailureCode
 from ._assignment import Robot, assign
 from ._simulation import Outcome, simulate
 from .path_length import PathLengthDistance
-from .verdict import Failure, Verdict
 
 __all__ = ["EvaluationConfig", "EvaluationService"]
 
@@ -57,21 +58,26 @@ class EvaluationService:
         transactions: TransactionService,
         *,
         catalogue: Catalogue,
+        triggers: TriggerService | None = None,
         apartment: Apartment = APARTMENT,
         config: EvaluationConfig | None = None,
     ) -> None:
         self._world = world
         self._resources = resources
         self._transactions = transactions
+        self._triggers = triggers
         self._catalogue = catalogue
         self.config = config or EvaluationConfig()
         self.apartment = apartment
         self.distance = PathLengthDistance(world, twin_map(apartment, config=self.config.sim.map))
 
     async def evaluate(
-        self, transaction: Mapping[str, Any] | None = None, triggers: Sequence[Mapping[str, Any]] = ()
+        self, transaction: TransactionInput | None = None, triggers: Sequence[TriggerInput] = ()
     ) -> Verdict:
-        """Run ``transaction`` (a transaction dict) and each trigger's transaction on the twin."""
+        """Run ``transaction`` and each trigger's transaction on the twin.
+
+        What the transaction and trigger services checked already is not validated again.
+        """
         if transaction is None and not triggers:
             raise InvalidArgument("nothing to evaluate: give a transaction, triggers or both")
         robots = await self._robots()
@@ -98,11 +104,16 @@ class EvaluationService:
             if (pose := self._world.poses.get(robot)) is not None
         }
 
-    async def _evaluate_trigger(
-        self, data: Mapping[str, Any], robots: dict[str, Robot], index: int
-    ) -> _Result:
+    async def _evaluate_trigger(self, data: TriggerInput, robots: dict[str, Robot], index: int) -> _Result:
+        if isinstance(data, Checked) and self._triggers is not None and data.checked_by(self._triggers):
+            if data.value.transaction is None:
+                return _Result()
+            return await self._evaluate_one(self._triggers.template_of(data), robots, trigger=index)
+        if isinstance(data, Checked):
+            data = data.value
         try:
-            trigger = Trigger.model_validate({k: v for k, v in dict(data).items() if k != "fired"})
+            raw = data.model_dump() if isinstance(data, Trigger) else dict(data)
+            trigger = Trigger.model_validate({k: v for k, v in raw.items() if k != "fired"})
         except ValidationError as exc:
             return _Result.failed(
                 FailureCode.INVALID_PARAMETER, f"invalid trigger: {exc.errors()[0]['msg']}", index
@@ -113,13 +124,13 @@ class EvaluationService:
             )
         if trigger.transaction is None:
             return _Result()
-        return await self._evaluate_one(trigger.transaction.model_dump(), robots, trigger=index)
+        return await self._evaluate_one(trigger.transaction, robots, trigger=index)
 
     async def _evaluate_one(
-        self, data: Mapping[str, Any], robots: dict[str, Robot], *, trigger: int | None
+        self, data: TransactionInput, robots: dict[str, Robot], *, trigger: int | None
     ) -> _Result:
         try:
-            tx = self._transactions.validate(data)
+            tx = self._transactions.check(data).value
         except UnknownTaskKind as exc:
             return _Result.failed(FailureCode.UNKNOWN_TASK, exc.message, trigger)
         except InvalidArgument as exc:

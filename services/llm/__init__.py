@@ -1,22 +1,24 @@
 """The LLM service: plain-language requests → choices → twin verdict → execution."""
 
+from .collaborators import Evaluator, Locations, Transactions, Triggers
 from .config import LLMServiceConfig
-from .exceptions import Busy, GenerationFailed, InvalidTransition, NoSuchChoice, UnknownRequest
-from .records import ChoiceView, Execution, RejectedView, RequestRecord, RequestState
-from .service import Evaluator, LLMService
+from .exceptions import Busy, InvalidTransition, NoSuchChoice, TwinUnavailable, UnknownRequest
+from .records import Execution, RequestRecord, RequestState
+from .service import LLMService
 
 __all__ = [
     "Busy",
-    "ChoiceView",
     "Evaluator",
     "Execution",
-    "GenerationFailed",
     "InvalidTransition",
     "LLMService",
     "LLMServiceConfig",
+    "Locations",
     "NoSuchChoice",
-    "RejectedView",
     "RequestRecord",
     "RequestState",
+    "Transactions",
+    "Triggers",
+    "TwinUnavailable",
     "UnknownRequest",
 ]

@@ -8,7 +8,7 @@ Hierarchy (under :mod:`txrobot.services.exceptions`)::
     └── InvalidTransition      e.g. choosing before the choices are ready, or twice
         └── NoSuchChoice       the request has no choice with that index
     Unavailable
-    └── GenerationFailed       the language model could not answer
+    └── TwinUnavailable        the twin broke while evaluating a chosen plan; nothing was registered
     TooManyRequests
     └── Busy                   too many requests are being generated already
 """
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from txrobot.services.exceptions import Conflict, InvalidTransition, NotFound, TooManyRequests, Unavailable
 
-__all__ = ["Busy", "GenerationFailed", "InvalidTransition", "NoSuchChoice", "UnknownRequest"]
+__all__ = ["Busy", "TwinUnavailable", "InvalidTransition", "NoSuchChoice", "UnknownRequest"]
 
 
 class UnknownRequest(NotFound):
@@ -28,8 +28,8 @@ class NoSuchChoice(Conflict):
     """The request has no choice with this index."""
 
 
-class GenerationFailed(Unavailable):
-    """The backend failed; nothing was registered."""
+class TwinUnavailable(Unavailable):
+    """The twin could not evaluate a chosen plan (it broke, not the plan); nothing was registered."""
 
 
 class Busy(TooManyRequests):

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Any
 
 from pydantic import BaseModel, Field
 
-from txrobot.llm.choices import ChoiceSet
+from txrobot.llm.choices import Choice, ChoiceSet, Rejected
+from txrobot.shared.verdict import Verdict
 
 from .exceptions import InvalidTransition
 
-__all__ = ["ChoiceView", "Execution", "RejectedView", "RequestRecord", "RequestState"]
+__all__ = ["Execution", "RequestRecord", "RequestState"]
 
 
 class RequestState(StrEnum):
@@ -32,33 +32,12 @@ _ALLOWED = {
 }
 
 
-class ChoiceView(BaseModel):
-    """One valid answer offered to the user."""
-
-    index: int
-    json_: Any = Field(alias="json", serialization_alias="json")
-    sentences: list[str]
-    temperatures: list[float]
-    valid: bool = True
-
-    model_config = {"populate_by_name": True}
-
-
-class RejectedView(BaseModel):
-    """An answer that was filtered out, with its reason."""
-
-    text: str
-    reason: str
-    kind: str
-    temperature: float
-
-
 class Execution(BaseModel):
     """The outcome of choosing an answer: the twin's verdict, then what was registered."""
 
     request: str
     choice: int
-    verdict: dict[str, Any] | None = None
+    verdict: Verdict | None = None
     """The twin's verdict (None: not evaluated, no twin present)."""
     executed: bool = False
     """Whether the answer was registered with the control plane."""
@@ -75,8 +54,8 @@ class RequestRecord(BaseModel):
     state: RequestState = RequestState.GENERATING
     created_at: float
     message: str = ""
-    choices: list[ChoiceView] = Field(default_factory=list)
-    rejected: list[RejectedView] = Field(default_factory=list)
+    choices: list[Choice] = Field(default_factory=list)
+    rejected: list[Rejected] = Field(default_factory=list)
     executions: list[Execution] = Field(default_factory=list)
     """Every choice tried, in order (a twin rejection lets the user pick again)."""
     error: str | None = None
@@ -94,13 +73,7 @@ class RequestRecord(BaseModel):
 
     def fill(self, result: ChoiceSet) -> None:
         """Take the generated choices."""
-        self.choices = [
-            ChoiceView(index=c.index, json=c.json, sentences=c.sentences, temperatures=c.temperatures)
-            for c in result.choices
-        ]
-        self.rejected = [
-            RejectedView(text=r.text, reason=r.reason, kind=r.kind, temperature=r.temperature)
-            for r in result.rejected
-        ]
+        self.choices = [choice.model_copy(deep=True) for choice in result.choices]
+        self.rejected = [rejected.model_copy() for rejected in result.rejected]
         self.message = result.message
         self.move(RequestState.READY if result.choices else RequestState.NO_CHOICES, "generate")

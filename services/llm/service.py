@@ -9,9 +9,10 @@ where present, the evaluation service (the digital twin).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 from collections import OrderedDict
-from typing import Any, Protocol
+from typing import Any
 
 from txrobot.llm import BackendError, Environment, translate
 from txrobot.llm.backends import Backend
@@ -20,19 +21,13 @@ from txrobot.services.exceptions import InvalidArgument, ServiceError
 from txrobot.shared.bus import Bus
 from txrobot.shared.clock import Clock, MonotonicClock
 
-from ._register import register_translation
+from ._plan import Plan, plan_of, register_plan
+from .collaborators import Evaluator, Locations, Transactions, Triggers
 from .config import LLMServiceConfig
-from .exceptions import Busy, GenerationFailed, NoSuchChoice, UnknownRequest
+from .exceptions import Busy, NoSuchChoice, TwinUnavailable, UnknownRequest
 from .records import Execution, RequestRecord, RequestState
 
-__all__ = ["Evaluator", "LLMService"]
-
-
-class Evaluator(Protocol):
-    """What the service needs of the evaluation service (the twin)."""
-
-    async def evaluate(self, transaction: dict | None = None, triggers: Any = ()) -> Any:
-        """A verdict with ``passed`` and ``model_dump()``."""
+__all__ = ["LLMService"]
 
 
 class LLMService:
@@ -43,9 +38,9 @@ class LLMService:
         bus: Bus,
         backend: Backend,
         *,
-        transactions: Any,
-        triggers: Any,
-        world: Any,
+        transactions: Transactions,
+        triggers: Triggers,
+        world: Locations,
         evaluator: Evaluator | None = None,
         clock: Clock | None = None,
         config: LLMServiceConfig | None = None,
@@ -57,6 +52,7 @@ class LLMService:
         self.config = config or LLMServiceConfig()
         self._records: OrderedDict[str, RequestRecord] = OrderedDict()
         self._results: dict[str, ChoiceSet] = {}
+        self._generated: dict[str, asyncio.Event] = {}
         self._ids = itertools.count(1)
         self._pending = 0
         self._tasks: set[asyncio.Task] = set()
@@ -87,12 +83,11 @@ class LLMService:
     async def wait(self, request_id: str, timeout: float | None = None) -> RequestRecord:
         """The request once it has left ``generating`` (or as it is after ``timeout``)."""
         record = self.get(request_id)
-        loop = asyncio.get_running_loop()
-        deadline = None if timeout is None else loop.time() + timeout
-        while record.state is RequestState.GENERATING:
-            if deadline is not None and loop.time() >= deadline:
-                break
-            await asyncio.sleep(0.02)
+        generated = self._generated.get(request_id)
+        if record.state is RequestState.GENERATING and generated is not None:
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(timeout):
+                    await generated.wait()
         return record
 
     def get(self, request_id: str) -> RequestRecord:
@@ -124,10 +119,11 @@ class LLMService:
                 label=request_id,
                 trigger_mode=self.config.trigger_mode,
             )
-            if not await self._evaluate(record, execution, translation):
+            plan = plan_of(translation, self._transactions, self._triggers)
+            if not await self._evaluate(record, execution, plan):
                 record.move(RequestState.READY, "choose")
                 return execution
-            await register_translation(translation, execution, self._transactions, self._triggers)
+            await register_plan(plan, execution, self._transactions, self._triggers)
         except BaseException:
             if record.state is RequestState.EVALUATING:
                 record.move(RequestState.READY, "choose")
@@ -156,9 +152,11 @@ class LLMService:
 
     def _remember(self, record: RequestRecord) -> None:
         self._records[record.id] = record
+        self._generated[record.id] = asyncio.Event()
         while len(self._records) > self.config.history:
             old, _ = self._records.popitem(last=False)
             self._results.pop(old, None)
+            self._generated.pop(old, None)
 
     async def _generate(self, record: RequestRecord, settings: ChoiceSettings) -> None:
         try:
@@ -171,25 +169,31 @@ class LLMService:
             return
         finally:
             self._pending -= 1
+            self._wake_waiters(record)
         self._results[record.id] = result
         record.fill(result)
+        self._wake_waiters(record)
         data = record.model_dump(mode="json", by_alias=True, include={"choices", "rejected", "message"})
         await self._publish("llm.choices.ready", record, **data)
 
-    async def _evaluate(self, record: RequestRecord, execution: Execution, translation: Any) -> bool:
-        if self.evaluator is None or not self.config.evaluate:
-            return True
-        if translation.transaction is None and not translation.triggers:
-            return True  # an emergency stop alone: nothing for the twin to run
+    def _wake_waiters(self, record: RequestRecord) -> None:
+        generated = self._generated.get(record.id)
+        if generated is not None and record.state is not RequestState.GENERATING:
+            generated.set()
+
+    async def _evaluate(self, record: RequestRecord, execution: Execution, plan: Plan) -> bool:
+        if self.evaluator is None or not self.config.evaluate or plan.empty:
+            return True  # no twin here, or nothing for it to run (an emergency stop alone)
         try:
-            verdict = await self.evaluator.evaluate(translation.transaction, translation.triggers)
+            verdict = await self.evaluator.evaluate(plan.transaction, plan.triggers)
         except ServiceError:
             raise
         except Exception as exc:  # the twin itself broke: nothing runs
-            raise GenerationFailed(f"the twin could not evaluate the plan: {exc}", request=record.id) from exc
-        execution.verdict = verdict.model_dump(mode="json")
-        await self._publish("llm.verdict", record, choice=execution.choice, verdict=execution.verdict)
-        return bool(verdict.passed)
+            raise TwinUnavailable(f"the twin could not evaluate the plan: {exc}", request=record.id) from exc
+        execution.verdict = verdict
+        payload = verdict.model_dump(mode="json")
+        await self._publish("llm.verdict", record, choice=execution.choice, verdict=payload)
+        return verdict.passed
 
     async def _publish(self, topic: str, record: RequestRecord, **extra: Any) -> None:
         payload = {"request": record.id, "state": record.state.value, "text": record.text, **extra}

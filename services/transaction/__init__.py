@@ -2,7 +2,7 @@
 
 from .bus_dispatcher import BusTaskDispatcher
 from .dispatcher import TaskDispatcher
-from .service import TransactionConfig, TransactionService
+from .service import TransactionConfig, TransactionInput, TransactionService
 from .weights import AttributeWeight, PreferRobot, StraightLineDistance, default_weights
 
 __all__ = [
@@ -12,6 +12,7 @@ __all__ = [
     "StraightLineDistance",
     "TaskDispatcher",
     "TransactionConfig",
+    "TransactionInput",
     "TransactionService",
     "default_weights",
 ]

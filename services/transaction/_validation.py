@@ -20,7 +20,7 @@ from txrobot.shared.models import Transaction
 
 from .weights import AttributeWeight
 
-__all__ = ["MAX_TASK_LISTS", "MAX_TASKS_PER_LIST", "parse_transaction"]
+__all__ = ["MAX_TASK_LISTS", "MAX_TASKS_PER_LIST", "check_parameters", "parse_transaction"]
 
 MAX_TASK_LISTS = 16
 MAX_TASKS_PER_LIST = 64
@@ -53,9 +53,35 @@ def parse_transaction(
     for index, task_list in enumerate(tx.task_lists):
         for position, task in enumerate(task_list.tasks):
             _fill_task(task, catalogue, where=f"task_lists.{index}.tasks.{position}")
+    check_parameters(tx)
     _check_emergency(tx)
     _check_attributes(tx, weights)
     return tx
+
+
+def check_parameters(tx: Transaction) -> None:
+    """The checks that depend on the tasks' parameters alone (all a trigger's substitution can change)."""
+    for index, task_list in enumerate(tx.task_lists):
+        for position, task in enumerate(task_list.tasks):
+            where = f"task_lists.{index}.tasks.{position}"
+            if len(json.dumps(task.parameters)) > MAX_PARAMETER_BYTES:
+                raise InvalidArgument(
+                    f"task parameters over {MAX_PARAMETER_BYTES} bytes", field=f"{where}.parameters"
+                )
+            if task.kind == "Wait":
+                _check_wait(task.parameters.get("seconds"), where)
+
+
+def _check_wait(seconds: object, where: str) -> None:
+    if (
+        isinstance(seconds, bool)
+        or not isinstance(seconds, int | float)
+        or not 0 <= seconds <= MAX_WAIT_SECONDS
+    ):
+        raise InvalidArgument(
+            f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}",
+            field=f"{where}.parameters.seconds",
+        )
 
 
 def _model(data: Transaction | Mapping[str, Any]) -> Transaction:
@@ -94,13 +120,6 @@ def _check_sizes(tx: Transaction) -> None:
     for name, argument in tx.attributes.items():
         if len(name) > MAX_LABEL or len(argument) > MAX_LABEL:
             raise InvalidArgument(f"attribute longer than {MAX_LABEL} characters", field="attributes")
-    for index, task_list in enumerate(tx.task_lists):
-        for position, task in enumerate(task_list.tasks):
-            if len(json.dumps(task.parameters)) > MAX_PARAMETER_BYTES:
-                raise InvalidArgument(
-                    f"task parameters over {MAX_PARAMETER_BYTES} bytes",
-                    field=f"task_lists.{index}.tasks.{position}.parameters",
-                )
 
 
 def _fill_task(task: Any, catalogue: Catalogue, *, where: str) -> None:
@@ -115,17 +134,6 @@ def _fill_task(task: Any, catalogue: Catalogue, *, where: str) -> None:
             f"{where}: task {task.kind!r} needs {list(kind.resources)}, not {task.resources}", kind=task.kind
         )
     task.resources = list(kind.resources)
-    if task.kind == "Wait":
-        seconds = task.parameters.get("seconds")
-        if (
-            isinstance(seconds, bool)
-            or not isinstance(seconds, int | float)
-            or not 0 <= seconds <= MAX_WAIT_SECONDS
-        ):
-            raise InvalidArgument(
-                f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}",
-                field=f"{where}.parameters.seconds",
-            )
 
 
 def _check_emergency(tx: Transaction) -> None:

@@ -18,10 +18,11 @@ import contextlib
 import itertools
 import logging
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from txrobot.services.checked import Checked
 from txrobot.services.exceptions import (
     DuplicateId,
     PriorityTooLow,
@@ -37,16 +38,19 @@ from txrobot.shared.models import ResourceState, Task, TaskResult, TaskStatus, T
 
 from ._planner import Plan, Planner, ResourceView
 from ._record import Record
-from ._validation import parse_transaction
+from ._validation import check_parameters, parse_transaction
 from .bus_dispatcher import BusTaskDispatcher
 from .dispatcher import TaskDispatcher
 from .weights import AttributeWeight, default_weights
 
-__all__ = ["TransactionConfig", "TransactionService"]
+__all__ = ["TransactionConfig", "TransactionInput", "TransactionService"]
 
 log = logging.getLogger(__name__)
 
 _WATCHED = "resource.*"
+
+#: What :meth:`TransactionService.register` takes: a checked transaction, a model or its JSON data.
+TransactionInput = Checked[Transaction] | Transaction | Mapping[str, Any]
 
 
 @dataclass
@@ -147,15 +151,44 @@ class TransactionService:
 
     # -- public API ------------------------------------------------------
 
-    def validate(self, data: Transaction | Mapping[str, Any]) -> Transaction:
-        """The transaction as :meth:`register` would accept it, without registering it."""
-        return parse_transaction(
-            data, catalogue=self._catalogue, weights=self.weights, max_priority=self.config.max_priority
+    def check(self, data: TransactionInput) -> Checked[Transaction]:
+        """The transaction as :meth:`register` would accept it, sealed so that it is not validated again."""
+        if isinstance(data, Checked) and data.checked_by(self):
+            return data
+        raw = data.value if isinstance(data, Checked) else data
+        tx = parse_transaction(
+            raw, catalogue=self._catalogue, weights=self.weights, max_priority=self.config.max_priority
         )
+        return Checked(tx, self)
 
-    async def register(self, data: Transaction | Mapping[str, Any]) -> Transaction:
-        """Validate and queue a transaction; returns it with its id and state."""
-        tx = self.validate(data)
+    def validate(self, data: TransactionInput) -> Transaction:
+        """The transaction as :meth:`register` would accept it, without registering it."""
+        return self.check(data).value.model_copy(deep=True)
+
+    def with_parameters(
+        self, template: Checked[Transaction], parameters: Sequence[Sequence[dict[str, Any]]]
+    ) -> Checked[Transaction]:
+        """``template`` (checked) with each task's parameters replaced; only the parameters are checked.
+
+        ``parameters[i][j]`` are the new parameters of task ``j`` of task list ``i`` (a trigger's
+        ``$event.`` substitution changes nothing else).
+        """
+        tx = self.check(template).value.model_copy(deep=True)
+        shape = [len(task_list.tasks) for task_list in tx.task_lists]
+        if [len(row) for row in parameters] != shape:
+            raise ValueError(f"parameters for {shape} tasks per list expected")
+        for task_list, row in zip(tx.task_lists, parameters, strict=True):
+            for task, values in zip(task_list.tasks, row, strict=True):
+                task.parameters = dict(values)
+        check_parameters(tx)
+        return Checked(tx, self)
+
+    async def register(self, data: TransactionInput) -> Transaction:
+        """Validate (unless this service checked it already) and queue a transaction.
+
+        Returns it with its id and state.
+        """
+        tx = self.check(data).value.model_copy(deep=True)
         tx.id = tx.id or self._next_id()
         if tx.id in self._records:
             raise DuplicateId(f"transaction id {tx.id!r} is taken", transaction=tx.id)

@@ -1,5 +1,5 @@
 """Trigger service: reactive behaviour on events."""
 
-from .service import TriggerAction, TriggerService
+from .service import TriggerAction, TriggerInput, TriggerService
 
-__all__ = ["TriggerAction", "TriggerService"]
+__all__ = ["TriggerAction", "TriggerInput", "TriggerService"]

@@ -20,6 +20,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from txrobot.services._ids import check_id
+from txrobot.services.checked import Checked
 from txrobot.services.exceptions import (
     DuplicateId,
     InvalidArgument,
@@ -28,19 +29,21 @@ from txrobot.services.exceptions import (
     UnknownEventType,
     UnknownTrigger,
 )
-from txrobot.services.transaction import TransactionService
+from txrobot.services.transaction import TransactionInput, TransactionService
 from txrobot.shared.bus import Bus, InvalidTopic, SubscriptionClosed, matches, validate_pattern
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.models import Event, Transaction, TransactionState, Trigger, TriggerMode
 
 from ._template import check_filter, check_references, matches_filter, substitute
 
-__all__ = ["TriggerAction", "TriggerService"]
+__all__ = ["TriggerAction", "TriggerInput", "TriggerService"]
 
 log = logging.getLogger(__name__)
 
+#: What :meth:`TriggerService.register` takes: a checked trigger, a model or its JSON data.
+TriggerInput = Checked[Trigger] | Trigger | Mapping[str, Any]
 #: A Python trigger: called with the event, may return a transaction.
-TriggerResult = Transaction | Mapping[str, Any] | None
+TriggerResult = TransactionInput | None
 TriggerAction = Callable[[Event], TriggerResult | Awaitable[TriggerResult]]
 
 _ACTIVE = frozenset({TransactionState.QUEUED, TransactionState.RUNNING})
@@ -58,6 +61,7 @@ class TriggerService:
         self._triggers: dict[str, Trigger] = {}
         self._actions: dict[str, TriggerAction] = {}
         self._last_tx: dict[str, str] = {}
+        self._templates: dict[str, Checked[Transaction]] = {}
         self._ids = itertools.count(1)
         self._reader: asyncio.Task[None] | None = None
         self._events = None
@@ -83,17 +87,40 @@ class TriggerService:
         """Events the trigger service lost because it fell behind."""
         return self._events.dropped if self._events is not None else 0
 
-    async def register(
-        self, data: Trigger | Mapping[str, Any], action: TriggerAction | None = None
-    ) -> Trigger:
-        """Validate and register a trigger; ``action`` replaces its transaction template."""
-        trigger = self._parse(data, has_action=action is not None)
+    def check(self, data: TriggerInput, *, has_action: bool = False) -> Checked[Trigger]:
+        """The trigger as :meth:`register` would accept it (its template checked once, here)."""
+        if isinstance(data, Checked) and data.checked_by(self):
+            return data
+        return Checked(
+            self._parse(data.value if isinstance(data, Checked) else data, has_action=has_action), self
+        )
+
+    def template_of(self, checked: Checked[Trigger]) -> Checked[Transaction]:
+        """The transaction template of a trigger this service checked, as its transaction service checked it.
+
+        Each firing checks only the parameters its substitution changes; the template's own id is
+        never reused.
+        """
+        if not checked.checked_by(self) or checked.value.transaction is None:
+            raise ValueError("a trigger with a template, checked by this service, is needed")
+        # check() validated the template with self._transactions, so the seal is that service's.
+        template = checked.value.transaction.model_copy(update={"id": ""}, deep=True)
+        return Checked(template, self._transactions)
+
+    async def register(self, data: TriggerInput, action: TriggerAction | None = None) -> Trigger:
+        """Validate (unless this service checked it already) and register a trigger.
+
+        ``action`` replaces its transaction template.
+        """
+        trigger = self.check(data, has_action=action is not None).value.model_copy(deep=True)
         trigger.id = trigger.id or f"trigger-{next(self._ids)}"
         if trigger.id in self._triggers:
             raise DuplicateId(f"trigger id {trigger.id!r} is taken", trigger=trigger.id)
         self._triggers[trigger.id] = trigger
         if action is not None:
             self._actions[trigger.id] = action
+        elif trigger.transaction is not None:
+            self._templates[trigger.id] = self.template_of(Checked(trigger, self))
         await self._publish("trigger.registered", trigger)
         return trigger.model_copy(deep=True)
 
@@ -151,7 +178,7 @@ class TriggerService:
                 for position, task in enumerate(task_list.tasks):
                     where = f"transaction.task_lists.{index}.tasks.{position}.parameters"
                     check_references(task.parameters, where)
-            _validate_template(self._transactions, trigger.transaction)
+            trigger.transaction = _validate_template(self._transactions, trigger.transaction)
         return trigger
 
     def _check_event_type(self, pattern: str) -> None:
@@ -204,17 +231,17 @@ class TriggerService:
         if action is not None:
             result = action(event)
             return await result if asyncio.iscoroutine(result) else result
-        assert trigger.transaction is not None
-        template = trigger.transaction.model_dump(mode="json")
-        for task_list in template["task_lists"]:
-            for task in task_list["tasks"]:
-                task["parameters"] = substitute(task["parameters"], event.payload)
-        template["id"] = ""
-        return template
+        template = self._templates[trigger.id]
+        parameters = [
+            [substitute(task.parameters, event.payload) for task in task_list.tasks]
+            for task_list in template.value.task_lists
+        ]
+        return self._transactions.with_parameters(template, parameters)
 
     async def _drop(self, trigger: Trigger) -> None:
         self._triggers.pop(trigger.id, None)
         self._actions.pop(trigger.id, None)
+        self._templates.pop(trigger.id, None)
         self._last_tx.pop(trigger.id, None)
         await self._publish("trigger.removed", trigger)
 
@@ -238,10 +265,10 @@ class TriggerService:
                     log.exception("handling %s failed", event.type)
 
 
-def _validate_template(transactions: TransactionService, template: Transaction) -> None:
-    """Validate the template; errors name their field relative to the trigger."""
+def _validate_template(transactions: TransactionService, template: Transaction) -> Transaction:
+    """The validated template (resource kinds filled in); errors name their field relative to the trigger."""
     try:
-        transactions.validate(template)
+        return transactions.validate(template)
     except ServiceError as exc:
         field = exc.context.get("field")
         context = {**exc.context, "field": f"transaction.{field}" if field else "transaction"}

@@ -1,10 +1,14 @@
-"""What an evaluation returns: pass / fail, the reasons, and a trace of the simulated run."""
+"""What an evaluation on the twin returns: pass / fail, the reasons, and a trace of the simulated run.
+
+Shared by the evaluation service (which makes verdicts), the LLM service
+(which keeps them with each execution) and the gateway (which serves them).
+"""
 
 from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
-from txrobot.twin.exceptions import FailureCode
+from .failures import FailureCode
 
 __all__ = ["Failure", "FailureCode", "TraceEntry", "Verdict"]
 
