@@ -4,7 +4,7 @@ Hierarchy::
 
     LLMError
     ├── BackendError           a generation backend failed (``kind``: timeout, connection, status, body)
-    └── InvalidResponse        an LLM answer that must not run (``reason`` says why)
+    └── InvalidResponse        an LLM answer that must not run (the message says why)
         ├── NotJSON            not a JSON document (prose, markdown fences, truncated)
         ├── SchemaViolation    JSON, but not the vocabulary
         ├── UnknownLocation    a NamedLocation the map does not have
@@ -12,6 +12,8 @@ Hierarchy::
 """
 
 from __future__ import annotations
+
+from txrobot.shared.exceptions import TxrobotError
 
 __all__ = [
     "BackendError",
@@ -24,15 +26,8 @@ __all__ = [
 ]
 
 
-class LLMError(Exception):
+class LLMError(TxrobotError):
     """Base of LLM-interface errors; keyword arguments are kept as attributes."""
-
-    def __init__(self, message: str, **context: object) -> None:
-        super().__init__(message)
-        self.reason = message
-        self.context = context
-        for key, value in context.items():
-            setattr(self, key, value)
 
 
 class BackendError(LLMError):

@@ -35,6 +35,8 @@ Hierarchy::
 
 from __future__ import annotations
 
+from txrobot.shared.exceptions import TxrobotError
+
 __all__ = [
     "TooManyRequests",
     "Unavailable",
@@ -63,15 +65,8 @@ __all__ = [
 ]
 
 
-class ServiceError(Exception):
+class ServiceError(TxrobotError):
     """Base of every service error."""
-
-    def __init__(self, message: str, **context: object) -> None:
-        super().__init__(message)
-        self.message = message
-        self.context = context
-        for key, value in context.items():
-            setattr(self, key, value)
 
 
 class Unavailable(ServiceError):

@@ -18,6 +18,8 @@ Hierarchy::
 
 from __future__ import annotations
 
+from txrobot.shared.exceptions import TxrobotError
+
 __all__ = [
     "CountMismatch",
     "DuplicateId",
@@ -29,16 +31,11 @@ __all__ = [
 ]
 
 
-class EvalSetError(ValueError):
+class EvalSetError(TxrobotError, ValueError):
     """Base of every evaluation-set error; ``line``, ``id`` and further keywords are attributes."""
 
     def __init__(self, message: str, *, line: int | None = None, id: str | None = None, **context: object):
-        super().__init__(message)
-        self.line = line
-        self.id = id
-        self.context = context
-        for key, value in context.items():
-            setattr(self, key, value)
+        super().__init__(message, line=line, id=id, **context)
 
 
 class ItemFormatError(EvalSetError):

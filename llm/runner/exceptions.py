@@ -14,17 +14,13 @@ Hierarchy::
 
 from __future__ import annotations
 
+from txrobot.shared.exceptions import TxrobotError
+
 __all__ = ["ConfigMismatch", "GenerationFailed", "ResultFileError", "RunnerError", "SelectionError"]
 
 
-class RunnerError(ValueError):
+class RunnerError(TxrobotError, ValueError):
     """Base of the runner's errors; keyword arguments are kept as attributes."""
-
-    def __init__(self, message: str, **context: object) -> None:
-        super().__init__(message)
-        self.context = context
-        for key, value in context.items():
-            setattr(self, key, value)
 
 
 class ResultFileError(RunnerError):

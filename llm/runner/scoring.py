@@ -16,7 +16,7 @@ def evaluate_answer(item: EvalItem, output: str, seconds: float = 0.0) -> ItemRe
     try:
         response = parse_response(output)
     except InvalidResponse as exc:
-        parsed, error, value = False, f"{type(exc).__name__}: {exc.reason}", 0.0
+        parsed, error, value = False, f"{type(exc).__name__}: {exc.message}", 0.0
     else:
         parsed, error, value = True, None, score(response, item.label)
     return ItemResult(

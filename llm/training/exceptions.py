@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
+from txrobot.shared.exceptions import TxrobotError
 
 __all__ = ["DatasetError", "NearDuplicate", "PhraseBankError", "TrainingError"]
 
 
-class TrainingError(Exception):
-    """Base class: the message says what went wrong, ``context`` holds the details."""
-
-    def __init__(self, message: str, **context: Any) -> None:
-        super().__init__(message)
-        self.context = context
-        """Keyword details (paths, values, counts)."""
+class TrainingError(TxrobotError):
+    """Base class: the message says what went wrong, ``context`` (and attributes) hold the details."""
 
 
 class PhraseBankError(TrainingError):

@@ -12,6 +12,8 @@ Hierarchy::
 
 from __future__ import annotations
 
+from txrobot.shared.exceptions import TxrobotError
+
 __all__ = [
     "BusClosed",
     "BusError",
@@ -22,14 +24,8 @@ __all__ = [
 ]
 
 
-class BusError(Exception):
+class BusError(TxrobotError):
     """Base of every bus error; keyword arguments are kept as attributes."""
-
-    def __init__(self, message: str, **context: object) -> None:
-        super().__init__(message)
-        self.context = context
-        for key, value in context.items():
-            setattr(self, key, value)
 
 
 class InvalidTopic(BusError):

@@ -9,17 +9,13 @@ Hierarchy::
 
 from __future__ import annotations
 
+from txrobot.shared.exceptions import TxrobotError
+
 __all__ = ["RobotError", "TaskFailed", "TaskRefused"]
 
 
-class RobotError(Exception):
+class RobotError(TxrobotError):
     """Base of robot-node errors; keyword arguments are kept as attributes."""
-
-    def __init__(self, message: str, **context: object) -> None:
-        super().__init__(message)
-        self.context = context
-        for key, value in context.items():
-            setattr(self, key, value)
 
 
 class TaskFailed(RobotError):

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from txrobot.shared.exceptions import TxrobotError
+
 __all__ = [
     "ApiError",
     "AuthError",
@@ -39,8 +41,8 @@ __all__ = [
 ]
 
 
-class ApiError(Exception):
-    """Base of every client error."""
+class ApiError(TxrobotError):
+    """Base of every client error; ``status``, ``type``, ``field`` and ``details`` are always set."""
 
     def __init__(
         self,
@@ -50,13 +52,10 @@ class ApiError(Exception):
         type: str | None = None,
         field: str | None = None,
         details: list[dict[str, Any]] | None = None,
+        **context: object,
     ) -> None:
-        super().__init__(message)
-        self.message = message
-        self.status = status
-        self.type = type or self.__class__.__name__
-        self.field = field
-        self.details = details or []
+        type = type or self.__class__.__name__
+        super().__init__(message, status=status, type=type, field=field, details=details or [], **context)
 
     def __str__(self) -> str:
         where = f" (field {self.field})" if self.field and self.field not in self.message else ""
@@ -96,17 +95,14 @@ class EventStreamClosed(ApiError):
     """The event websocket was closed; ``code`` and ``reason`` say why (1013: the client was too slow)."""
 
     def __init__(self, message: str, *, code: int | None = None, reason: str = "") -> None:
-        super().__init__(message, type="EventStreamClosed")
-        self.code = code
-        self.reason = reason
+        super().__init__(message, type="EventStreamClosed", code=code, reason=reason)
 
 
 class WaitTimeout(ApiError, TimeoutError):
     """``wait_transaction`` ran out of time; ``transaction`` is the last state seen."""
 
     def __init__(self, message: str, *, transaction: Any = None) -> None:
-        super().__init__(message, type="WaitTimeout")
-        self.transaction = transaction
+        super().__init__(message, type="WaitTimeout", transaction=transaction)
 
 
 _BY_STATUS: dict[int, type[ApiError]] = {
