@@ -22,8 +22,10 @@ __all__ = [
     "TIMES",
     "Summary",
     "growth",
+    "load_line",
     "machine_line",
     "median",
+    "nanmedian",
     "percentile",
     "print_table",
     "quiet_gc",
@@ -53,6 +55,11 @@ def median(data: Iterable[float]) -> float:
     """The median, or NaN for no data."""
     values = list(data)
     return statistics.median(values) if values else math.nan
+
+
+def nanmedian(data: Iterable[float]) -> float:
+    """The median ignoring NaN values (like NumPy's ``nanmedian``), or NaN for none left."""
+    return median(v for v in data if not math.isnan(v))
 
 
 class Summary:
@@ -112,6 +119,11 @@ def machine_line() -> str:
         f"{now} | nproc={os.cpu_count()} | Python {platform.python_version()} "
         f"({sys.implementation.name}) | {platform.system()} {platform.machine()}"
     )
+
+
+def load_line(when: str) -> str:
+    """The load average, for the head and the foot of a report (the machines are shared)."""
+    return f"load average (1, 5, 15 min) at {when}: " + "{:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
 
 
 Cell = str | int | float | None
