@@ -40,7 +40,7 @@ from collections.abc import Mapping, Sequence
 from pydantic import ValidationError
 from rapidfuzz.distance import DamerauLevenshtein
 
-from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from ._alignment import best_ascending_alignment, best_assignment
 from .vocabulary import (

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from pydantic import ValidationError
 
-from txrobot.twin.fake_loomo import LoomoLimits
+from txrobot.shared.loomo import LoomoLimits
 
 from .exceptions import NotJSON, OutOfRange, SchemaViolation, UnknownLocation
 from .vocabulary import (

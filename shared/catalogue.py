@@ -2,9 +2,10 @@
 
 The catalogue holds the resource kinds (with their sharing), the task kinds
 (with the resource kinds each needs) and the event types. Services validate
-requests against it; robot nodes and later issues extend it with
-:meth:`Catalogue.add_resource_kind`, :meth:`Catalogue.add_task_kind` and
-:meth:`Catalogue.add_event_type`.
+requests against it. :func:`default_catalogue` knows the Loomo, whose
+resources and tasks come from :mod:`txrobot.shared.loomo`; a deployment with
+other robots extends a catalogue with :meth:`Catalogue.add_resource_kind`,
+:meth:`Catalogue.add_task_kind` and :meth:`Catalogue.add_event_type`.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from txrobot.shared.bus import matches, validate_pattern
+from txrobot.shared.loomo import LOOMO_BAD_USER_RESPONSE, LOOMO_BASE, LOOMO_RESOURCES, LOOMO_TASKS
 from txrobot.shared.models import Sharing
 
 __all__ = [
@@ -142,17 +144,11 @@ def _check_name(name: str, what: str) -> None:
 def default_catalogue() -> Catalogue:
     """The Loomo Segway's resources, tasks and events (thesis 3.2.2)."""
     catalogue = Catalogue()
-    for kind in ("LoomoBase", "LoomoVoice", "LoomoHead", "LoomoDisplay"):
-        catalogue.add_resource_kind(kind, Sharing.EXCLUSIVE)
-    catalogue.add_resource_kind("LoomoSensors", Sharing.SHARED)
+    for kind, sharing in LOOMO_RESOURCES.values():
+        catalogue.add_resource_kind(kind, sharing)
     tasks = {
-        "LoomoDrive": (("LoomoBase",), "Drive to a named, local or global coordinate."),
-        "LoomoRotate": (("LoomoBase",), "Rotate the base by a number of degrees."),
-        "LoomoTalk": (("LoomoVoice",), "Speak a text."),
-        "LoomoRotateHead": (("LoomoHead",), "Turn the head to a pitch and yaw."),
-        "LoomoWaitForUserResponse": (("LoomoDisplay",), "Wait on the touchscreen for an answer."),
-        "LoomoCallForHelp": (("LoomoVoice",), "Call for help."),
-        EMERGENCY_STOP: (("LoomoBase",), "Stop all motion of every robot."),
+        **LOOMO_TASKS,
+        EMERGENCY_STOP: ((LOOMO_BASE,), "Stop all motion of every robot."),
         "Wait": ((), "Wait a number of seconds (run by the transaction service)."),
     }
     for name, (resources, description) in tasks.items():
@@ -161,7 +157,7 @@ def default_catalogue() -> Catalogue:
         "PersonDetected",
         "PersonFall",
         "DangerousStateDetected",
-        "LoomoBadUserResponseReceived",
+        LOOMO_BAD_USER_RESPONSE,
         "Topic",
     ):
         catalogue.add_event_type(event_type)

@@ -81,17 +81,10 @@ async def running_stack(backend: Backend, tmp_path: Path, time_scale: float = 0.
             links.append(await plane.add_robot(robot))
             robots[robot_id] = robot
         streaming = asyncio.create_task(_stream_poses(links))
-        llm = LLMService(
-            plane.bus,
-            backend,
-            transactions=plane.transactions,
-            triggers=plane.triggers,
-            world=plane.world,
-            evaluator=plane.evaluation,
-        )
+        llm = plane.add_llm(backend)
         config = GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=tmp_path)
         try:
-            async with Gateway(plane, config, llm=llm) as gateway:
+            async with Gateway(plane, config) as gateway:
                 yield Stack(plane, gateway, llm, robots)
         finally:
             streaming.cancel()

@@ -55,8 +55,9 @@ AddThriftLoomo = Callable[..., Awaitable[ThriftLink]]
 
 @pytest.fixture
 async def gateway(plane: ControlPlane, tmp_path) -> AsyncIterator[Gateway]:
-    """The real gateway (uvicorn + Thrift bridge) on free loopback ports, token ``TOKEN``."""
+    """The real gateway (uvicorn) and the Thrift robot port on free loopback ports, token ``TOKEN``."""
     config = GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=tmp_path)
+    await plane.serve_robots(config.robot_host, config.robot_port)
     async with Gateway(plane, config) as server:
         yield server
 
@@ -71,7 +72,7 @@ async def thrift_loomo(
     async def add(robot_id: str, **kwargs: Any) -> ThriftLink:
         kwargs.setdefault("time_scale", TIME_SCALE)
         node = FakeLoomo(robot_id, locations=lambda: plane.world.locations, **kwargs)
-        link = ThriftLink(node, "127.0.0.1", gateway.bridge.port, heartbeat_interval=0.05)
+        link = ThriftLink(node, "127.0.0.1", plane.bridge.port, heartbeat_interval=0.05)
         await link.start()
         links.append(link)
         return link

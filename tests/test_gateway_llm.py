@@ -12,22 +12,10 @@ import websockets
 from _llm_fakes import BEDROOM, GARAGE, KITCHEN, ScriptedBackend
 
 from txrobot.services.gateway import Gateway, GatewayConfig
-from txrobot.services.llm import LLMService
 
 from conftest import TOKEN, eventually
 
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-def llm_service(plane, backend) -> LLMService:
-    return LLMService(
-        plane.bus,
-        backend,
-        transactions=plane.transactions,
-        triggers=plane.triggers,
-        world=plane.world,
-        evaluator=plane.evaluation,
-    )
 
 
 @pytest.fixture
@@ -39,9 +27,9 @@ async def backend() -> ScriptedBackend:
 async def llm_gateway(plane, add_loomo, backend, tmp_path) -> AsyncIterator[Gateway]:
     await add_loomo("loomo-1", x_cm=250.0, y_cm=250.0)
     await eventually(lambda: "loomo-1" in plane.world.poses)
-    service = llm_service(plane, backend)
+    service = plane.add_llm(backend)
     config = GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=tmp_path, llm_burst=3)
-    async with Gateway(plane, config, llm=service) as server:
+    async with Gateway(plane, config) as server:
         yield server
     await service.stop()
 

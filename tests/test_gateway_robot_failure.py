@@ -116,17 +116,17 @@ async def test_a_killed_node_goes_offline_its_transaction_aborts_and_the_other_r
     nodes: list[NodeProcess] = []
     try:
         nodes = [
-            await NodeProcess.start("loomo-1", gateway.bridge.port, tmp_path),
-            await NodeProcess.start("loomo-2", gateway.bridge.port, tmp_path, x=1000.0),
+            await NodeProcess.start("loomo-1", plane.bridge.port, tmp_path),
+            await NodeProcess.start("loomo-2", plane.bridge.port, tmp_path, x=1000.0),
         ]
         lines = await asyncio.gather(*(node.registered() for node in nodes))
-        assert all(f"127.0.0.1:{gateway.bridge.port}" in line for line in lines), lines
+        assert all(f"127.0.0.1:{plane.bridge.port}" in line for line in lines), lines
         doomed_node, survivor_node = nodes
         async with httpx.AsyncClient(base_url=gateway.url, timeout=10) as client:
             await _scenario(plane, client, doomed_node, survivor_node, offline_events)
 
             # A fresh loomo-1 process registers again and gets work again.
-            nodes.append(await NodeProcess.start("loomo-1", gateway.bridge.port, tmp_path))
+            nodes.append(await NodeProcess.start("loomo-1", plane.bridge.port, tmp_path))
             await nodes[-1].registered()
             await eventually(lambda: _online(client, "loomo-1"), timeout=5)
             back = await client.post("/transactions", json=drive(50.0, "loomo-1", label="back"), headers=AUTH)

@@ -29,7 +29,6 @@ from schemathesis.specs.openapi.checks import (
 )
 
 from txrobot.services.gateway import Gateway, GatewayConfig, create_app
-from txrobot.services.llm import LLMService
 from txrobot.system import ControlPlane
 from txrobot.twin import FakeLoomo
 
@@ -94,18 +93,11 @@ class BackgroundGateway:
             node = FakeLoomo("loomo-1", locations=lambda: plane.world.locations, time_scale=TIME_SCALE)
             await plane.add_robot(node)
             # a scripted language model, so the /llm and /chat routes answer (no 503s to fuzz)
-            llm = LLMService(
-                plane.bus,
-                ScriptedBackend([KITCHEN], cycle=True),
-                transactions=plane.transactions,
-                triggers=plane.triggers,
-                world=plane.world,
-                evaluator=plane.evaluation,
-            )
+            plane.add_llm(ScriptedBackend([KITCHEN], cycle=True))
             config = GatewayConfig(
                 port=0, robot_port=0, token=TOKEN, state_dir=self.state_dir, llm_burst=1_000_000
             )
-            async with Gateway(plane, config, llm=llm) as gateway:
+            async with Gateway(plane, config) as gateway:
                 self.url = gateway.url
                 self._ready.set()
                 await self._stop.wait()

@@ -28,15 +28,7 @@ STOP = '[{"Direct":{"instructions":["StartingEmergencyStop"]}}]'
 
 
 def service_for(plane, backend: Backend, **config) -> LLMService:
-    return LLMService(
-        plane.bus,
-        backend,
-        transactions=plane.transactions,
-        triggers=plane.triggers,
-        world=plane.world,
-        evaluator=plane.evaluation,
-        config=LLMServiceConfig(**config),
-    )
+    return plane.add_llm(backend, LLMServiceConfig(**config))
 
 
 async def test_request_offers_distinct_valid_choices(plane):

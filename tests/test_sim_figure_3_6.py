@@ -122,7 +122,7 @@ async def thrift_sim_loomos(plane, gateway):
     async with world:
         for robot in starts:
             node = SimLoomo(robot, world, locations=lambda: plane.world.locations)
-            link = ThriftLink(node, "127.0.0.1", gateway.bridge.port, heartbeat_interval=0.05)
+            link = ThriftLink(node, "127.0.0.1", plane.bridge.port, heartbeat_interval=0.05)
             await link.start()
             node.bind(link.publish)
             links.append(link)

@@ -2,8 +2,9 @@
 
 Ten by ten metres: the living room (south-west), kitchen (south-east),
 bedroom (north-west) and bathroom (north-east) open through 1.2 m doorways
-onto a north-south hallway in the middle. The named locations live in the
-parameter server (``map.locations``); the tests prove each lies in free space.
+onto a north-south hallway in the middle. The named locations are the
+parameter server's ``map.locations`` (defaults in :mod:`txrobot.shared.locations`);
+the tests prove each lies in free space.
 """
 
 from __future__ import annotations

@@ -17,9 +17,9 @@ Hierarchy (the bases are :mod:`txrobot.shared.robot.exceptions`)::
 
 from __future__ import annotations
 
-from enum import StrEnum
 from typing import ClassVar
 
+from txrobot.shared.failures import FailureCode
 from txrobot.shared.robot import TaskFailed, TaskRefused
 
 __all__ = [
@@ -36,21 +36,6 @@ __all__ = [
     "UnknownLocation",
     "failure_code",
 ]
-
-
-class FailureCode(StrEnum):
-    """Machine-readable reason a plan fails on the twin."""
-
-    UNKNOWN_LOCATION = "unknown_location"
-    UNREACHABLE = "unreachable"
-    OUTSIDE_MAP = "outside_map"
-    COLLISION = "collision"
-    TIMEOUT = "timeout"
-    RESOURCE_UNAVAILABLE = "resource_unavailable"
-    INVALID_PARAMETER = "invalid_parameter"
-    UNKNOWN_TASK = "unknown_task"
-    BAD_USER_RESPONSE = "bad_user_response"
-    NODE_ERROR = "node_error"
 
 
 class TwinFailure:

@@ -11,18 +11,18 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any
 
-from txrobot.shared.clock import Clock, MonotonicClock
-from txrobot.shared.models import Resource, RobotPose, Sharing, Task
-from txrobot.shared.robot import RobotNode, TaskContext, TaskFailed, TaskRefused
+from txrobot.shared.clock import Clock
+from txrobot.shared.loomo import LOOMO_LIMITS
+from txrobot.shared.robot import TaskContext, TaskFailed
 from txrobot.shared.robot.node import Publisher
 
 from ._body import Motion
-from ._params import Locations, check_head, drive_target, expected_answer, number, spoken_text
+from ._loomo_node import LoomoNode
+from ._params import Locations, number
 from .controller import PathFollower, RotateInPlace
 from .exceptions import BadUserResponse, Collision, TaskTimeout
-from .fake_loomo import FakeLoomo
 from .sensors import Sighting
 from .user import SimulatedUser
 from .world import SimWorld
@@ -31,13 +31,10 @@ __all__ = ["SimLoomo"]
 
 _PROGRESS_EVERY_S = 1.0
 _HEAD_TIMEOUT_S = 5.0
-_DEFAULT_RESPONSE_TIMEOUT_S = 10.0
 
 
-class SimLoomo(RobotNode):
+class SimLoomo(LoomoNode):
     """One simulated Loomo: base, voice, head, display and sensors in a :class:`SimWorld`."""
-
-    KINDS: ClassVar[dict[str, tuple[str, Sharing]]] = FakeLoomo.KINDS
 
     def __init__(
         self,
@@ -48,18 +45,13 @@ class SimLoomo(RobotNode):
         user: SimulatedUser | None = None,
         clock: Clock | None = None,
     ) -> None:
-        super().__init__(robot_id)
+        super().__init__(robot_id, locations=locations, clock=clock)
         if robot_id not in world.bodies:
             raise ValueError(f"the world has no robot {robot_id!r}; it has {sorted(world.bodies)}")
         self.world = world
         self.body = world.bodies[robot_id]
-        self._locations = locations or dict
         self.user = user or SimulatedUser()
-        self._clock = clock or MonotonicClock()
-        self.said: list[str] = []
         self.shown: str | None = None
-        self.log: list[tuple[str, dict[str, Any]]] = []
-        self.stopped = 0
 
     @property
     def responses(self) -> deque[str | None]:
@@ -74,34 +66,15 @@ class SimLoomo(RobotNode):
 
         self.world.on_sighting(self.robot_id, None if publish is None else detected)
 
-    def resources(self) -> list[Resource]:
-        return [
-            Resource(id=f"{self.robot_id}-{suffix}", robot=self.robot_id, kind=kind, sharing=sharing)
-            for suffix, (kind, sharing) in self.KINDS.items()
-        ]
-
-    def pose(self) -> RobotPose:
-        x, y, theta = self.body.pose()
-        return RobotPose(
-            robot=self.robot_id, x_cm=x, y_cm=y, theta_deg=_degrees(theta), timestamp=self._clock.now()
-        )
-
     async def stop_motion(self) -> None:
-        self.stopped += 1
+        await super().stop_motion()
         self.body.halt()
-
-    async def execute(self, task: Task, context: TaskContext) -> Mapping[str, Any]:
-        handler = getattr(self, f"_do_{task.kind}", None)
-        if handler is None:
-            raise TaskRefused(f"{self.robot_id} cannot run {task.kind!r}", kind=task.kind)
-        self.log.append((task.kind, dict(task.parameters)))
-        return await handler(task.parameters, context)
 
     # -- base ------------------------------------------------------------------
 
     async def _do_LoomoDrive(self, params: Mapping[str, Any], context: TaskContext) -> Mapping[str, Any]:
-        x, y, theta = self.body.pose()
-        goal = drive_target(params, (x, y, _degrees(theta)), self._locations)
+        x, y, _ = self._where()
+        goal = self._drive_goal(params)
         path = self.world.map.planner.plan((x, y), goal)
         follower = PathFollower(path, self.world.spec)
         limit = path.length_cm / 100.0 / self.world.spec.max_linear_speed_m_s * 3.0 + 10.0
@@ -145,39 +118,47 @@ class SimLoomo(RobotNode):
         finally:
             self.body.halt()
 
-    # -- voice, head, display ----------------------------------------------------
-
-    async def _do_LoomoTalk(self, params: Mapping[str, Any], context: TaskContext) -> Mapping[str, Any]:
-        text = spoken_text(params, "LoomoTalk")
-        await self.world.sleep(len(text.split()) * self.world.spec.seconds_per_word)
-        self.said.append(text)
-        return {"said": text}
-
-    _do_LoomoCallForHelp = _do_LoomoTalk
+    # -- head -----------------------------------------------------------------------
 
     async def _do_LoomoRotateHead(self, params: Mapping[str, Any], context: TaskContext) -> Mapping[str, Any]:
-        pitch, yaw = number(params, "pitch"), number(params, "yaw")
-        check_head(pitch, yaw, self.world.spec.head_pitch_deg, self.world.spec.head_yaw_deg)
+        pitch, yaw = self._head_angles(params)
         self.body.head_target = (pitch, yaw)
         if not await self.world.wait_until(self.body.head_reached, timeout=_HEAD_TIMEOUT_S):
             raise TaskTimeout(f"the head did not reach pitch {pitch}, yaw {yaw}", limit_s=_HEAD_TIMEOUT_S)
         return {"pitch": pitch, "yaw": yaw}
 
-    async def _do_LoomoWaitForUserResponse(
-        self, params: Mapping[str, Any], context: TaskContext
-    ) -> Mapping[str, Any]:
-        expected = expected_answer(params)
-        timeout = number({"timeout": params.get("timeout", _DEFAULT_RESPONSE_TIMEOUT_S)}, "timeout")
+    # -- LoomoNode ---------------------------------------------------------------
+
+    def _where(self) -> tuple[float, float, float]:
+        x, y, theta = self.body.pose()
+        return x, y, _degrees(theta)
+
+    async def _sleep(self, seconds: float) -> None:
+        await self.world.sleep(seconds)
+
+    async def _user_answer(self, expected: str, timeout: float) -> str | None:
+        """Show the question on the display while the simulated user answers."""
         self.shown = f"Please answer: {expected}?"
         try:
             answer = self.user.answer(expected)
             await self.world.sleep(self.user.response_time_s if answer is not None else timeout)
         finally:
             self.shown = None
-        if answer != expected:
-            await context.publish("LoomoBadUserResponseReceived", {"expected": expected, "response": answer})
-            raise BadUserResponse(f"user answered {answer!r}, expected {expected!r}", response=answer)
-        return {"response": answer}
+        return answer
+
+    def _response_timeout(self, params: Mapping[str, Any]) -> float:
+        return number({"timeout": params.get("timeout", LOOMO_LIMITS.default_response_timeout)}, "timeout")
+
+    def _wrong_answer(self, answer: str | None, expected: str) -> TaskFailed:
+        return BadUserResponse(f"user answered {answer!r}, expected {expected!r}", response=answer)
+
+    @property
+    def _seconds_per_word(self) -> float:
+        return self.world.spec.seconds_per_word
+
+    @property
+    def _head_range(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return self.world.spec.head_pitch_deg, self.world.spec.head_yaw_deg
 
 
 def _degrees(theta: float) -> float:

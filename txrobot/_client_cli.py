@@ -18,11 +18,12 @@ import asyncio
 import contextlib
 import json
 import os
-import signal
 import sys
 from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import Any
+
+from txrobot._signals import until_signal
 
 __all__ = ["COMMANDS", "DEFAULT_URL", "add_client_commands", "resolve_token", "run_client_command"]
 
@@ -80,7 +81,9 @@ def run_client_command(args: argparse.Namespace) -> int:
         return _fail(args.command, str(exc), EXIT_USAGE)
     token = resolve_token(args.token)
     handler = _HANDLERS[args.command]
-    return asyncio.run(_until_signal(args.command, lambda: _run(handler, args, url, token)))
+    # Tailing events ends with Ctrl-C by design; anything else was interrupted.
+    interrupted = EXIT_OK if args.command == "events" else EXIT_INTERRUPTED
+    return asyncio.run(until_signal(_run(handler, args, url, token), interrupted=interrupted))
 
 
 def resolve_token(explicit: str | None = None) -> str | None:
@@ -101,19 +104,6 @@ def _resolve_url(explicit: str | None) -> str:
     if not url.startswith(("http://", "https://")):
         raise _UsageError(f"--url must start with http:// or https://, got {url!r}")
     return url
-
-
-async def _until_signal(command: str, work: Callable[[], Coroutine[Any, Any, int]]) -> int:
-    task = asyncio.ensure_future(work())
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, task.cancel)
-    try:
-        return await task
-    except asyncio.CancelledError:
-        # Tailing events ends with Ctrl-C by design; anything else was interrupted.
-        return EXIT_OK if command == "events" else EXIT_INTERRUPTED
 
 
 Handler = Callable[[Any, argparse.Namespace], Coroutine[Any, Any, int]]

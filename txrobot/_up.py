@@ -14,10 +14,9 @@ import contextlib
 import os
 
 from txrobot._demo import describe
-from txrobot._llm_setup import llm_service, warm_up
+from txrobot._llm_setup import backend_of, warm_up
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.services.gateway import Gateway, GatewayConfig
-from txrobot.services.llm import LLMService
 from txrobot.shared.robot.thrift_link import ThriftLink
 from txrobot.system import ControlPlane
 from txrobot.twin import FakeLoomo, SimConfig, SimLoomo, SimWorld
@@ -44,35 +43,31 @@ async def run_up(args: argparse.Namespace) -> int:
     config = GatewayConfig(
         host=args.host, port=args.port, robot_host=args.robot_host, robot_port=args.robot_port
     )
+    backend = backend_of(args)
     async with ControlPlane() as plane:
-        llm = llm_service(plane, args)
-        try:
-            async with Gateway(plane, config, llm=llm) as gateway:
-                await _serve(plane, gateway, llm, args)
-        finally:
-            if llm is not None:
-                await llm.stop()
-                await llm.backend.aclose()
+        if backend is not None:
+            plane.add_llm(backend)
+        bridge = await plane.serve_robots(config.robot_host, config.robot_port)
+        async with Gateway(plane, config) as gateway:
+            await _serve(plane, gateway, bridge.port, args)
     print("txrobot up: stopped cleanly", flush=True)
     return 0
 
 
-async def _serve(
-    plane: ControlPlane, gateway: Gateway, llm: LLMService | None, args: argparse.Namespace
-) -> None:
+async def _serve(plane: ControlPlane, gateway: Gateway, robot_port: int, args: argparse.Namespace) -> None:
     """Robots, optional behaviours and the model's warm-up; returns when stopped."""
-    warming = asyncio.create_task(warm_up(llm)) if llm is not None else None
+    warming = asyncio.create_task(warm_up(plane.llm)) if plane.llm is not None else None
     events = plane.bus.subscribe(args.events, maxsize=10_000) if args.events else None
     world = _world(args)
     if world is not None:
         await world.start()
-    links = await _start_robots(plane, gateway, args, world)
+    links = await _start_robots(plane, robot_port, args, world)
     poses = asyncio.create_task(_publish_poses(links)) if world is not None else None
     if args.figure_3_6:
         for trigger in figure_3_6_triggers():
             await plane.triggers.register(trigger)
         await plane.transactions.register(patrol_transaction())
-    _banner(gateway, [link.robot for link in links])
+    _banner(gateway, robot_port, [link.robot for link in links])
     printer = asyncio.create_task(_print(events)) if events else None
     try:
         await _wait(args.duration)
@@ -105,7 +100,7 @@ def _world(args: argparse.Namespace) -> SimWorld | None:
 
 
 async def _start_robots(
-    plane: ControlPlane, gateway: Gateway, args: argparse.Namespace, world: SimWorld | None
+    plane: ControlPlane, robot_port: int, args: argparse.Namespace, world: SimWorld | None
 ) -> list[ThriftLink]:
     links = []
     for index in range(args.robots):
@@ -117,7 +112,7 @@ async def _start_robots(
             node = FakeLoomo(
                 robot, x_cm=x, y_cm=y, locations=lambda: plane.world.locations, time_scale=args.time_scale
             )
-        link = ThriftLink(node, "127.0.0.1", gateway.bridge.port)
+        link = ThriftLink(node, "127.0.0.1", robot_port)
         await link.start()
         if isinstance(node, SimLoomo):
             node.bind(link.publish)
@@ -134,10 +129,10 @@ async def _publish_poses(links: list[ThriftLink]) -> None:
                 await link.publish_pose()
 
 
-def _banner(gateway: Gateway, robots: list[str]) -> None:
+def _banner(gateway: Gateway, robot_port: int, robots: list[str]) -> None:
     where = " (all interfaces)" if gateway.config.host in ("0.0.0.0", "::") else ""
     print(f"txrobot up: API at {gateway.url}{where} (docs at {gateway.url}/docs)", flush=True)
-    print(f"txrobot up: robot nodes connect over Thrift to {gateway.config.robot_host}:{gateway.bridge.port}")
+    print(f"txrobot up: robot nodes connect over Thrift to {gateway.config.robot_host}:{robot_port}")
     if gateway.token_generated:
         print(f"txrobot up: generated API token (shown once): {gateway.token}")
     else:

@@ -7,7 +7,6 @@ import asyncio
 import contextlib
 import logging
 import os
-import signal
 import sys
 from collections.abc import Sequence
 
@@ -16,6 +15,7 @@ from txrobot._client_cli import COMMANDS as CLIENT_COMMANDS
 from txrobot._client_cli import add_client_commands, run_client_command
 from txrobot._eval_cli import add_eval_command, run_eval_command
 from txrobot._llm_setup import add_llm_arguments
+from txrobot._signals import until_signal
 from txrobot._train_cli import TRAIN_COMMANDS, add_train_commands, run_train_command
 
 __all__ = ["main"]
@@ -116,21 +116,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         from txrobot._up import run_up as run
 
     with contextlib.suppress(KeyboardInterrupt):
-        return asyncio.run(_until_signal(run(args)))
+        return asyncio.run(until_signal(run(args), interrupted=0, message="txrobot: shutting down"))
     return 0
-
-
-async def _until_signal(work) -> int:
-    task = asyncio.ensure_future(work)
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, task.cancel)
-    try:
-        return await task
-    except asyncio.CancelledError:
-        print("txrobot: shutting down", file=sys.stderr)
-        return 0
 
 
 if __name__ == "__main__":

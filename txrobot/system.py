@@ -1,17 +1,27 @@
-"""The control plane in one object: bus, parameters, resources, transactions, triggers.
+"""The composition root: the one place that builds and wires every service.
 
-``async with ControlPlane() as plane:`` starts the services on their embedded
-defaults and stops them cleanly (running transactions are aborted and their
-leases freed) on exit.
+``async with ControlPlane() as plane:`` starts the control plane on its
+embedded defaults (bus, parameters, resources, world view, transactions,
+triggers and, with the twin, the evaluation service) and stops everything
+cleanly on exit (running transactions are aborted and their leases freed).
+On top, :meth:`ControlPlane.add_llm` adds the LLM and chat services for a
+language model, :meth:`ControlPlane.serve_robots` opens the Thrift robot
+port, and :meth:`ControlPlane.add_robot` connects an in-process robot node.
+The gateway (:class:`~txrobot.services.gateway.Gateway`) serves what is built
+here over HTTP and builds nothing itself.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from txrobot.llm.backends import Backend
+from txrobot.services.chat import ChatService
 from txrobot.services.evaluation import EvaluationService, PathLengthDistance
+from txrobot.services.llm import LLMService, LLMServiceConfig
 from txrobot.services.parameters import DEFAULT_LOCATIONS, ParameterService, default_parameters
 from txrobot.services.resource import ResourceConfig, ResourceService
+from txrobot.services.robots import RobotBridge
 from txrobot.services.transaction import (
     AttributeWeight,
     StraightLineDistance,
@@ -44,7 +54,7 @@ class ControlPlaneConfig:
 
 
 class ControlPlane:
-    """Wires the services together over one bus."""
+    """Builds the services and wires them together over one bus."""
 
     def __init__(
         self,
@@ -87,6 +97,12 @@ class ControlPlane:
             else None
         )
         self.links: list[InProcessLink] = []
+        self.llm: LLMService | None = None
+        """The LLM service, once :meth:`add_llm` gave the plane a language model."""
+        self.chat: ChatService | None = None
+        """The chat sessions on top of :attr:`llm`."""
+        self.bridge: RobotBridge | None = None
+        """The Thrift robot port, once :meth:`serve_robots` opened it."""
 
     async def start(self) -> None:
         """Start every service."""
@@ -95,6 +111,40 @@ class ControlPlane:
         await self.resources.start(parameters=self.bus)
         await self.transactions.start()
         await self.triggers.start()
+
+    def add_llm(self, backend: Backend, config: LLMServiceConfig | None = None) -> LLMService:
+        """Give the plane a language model: the LLM service (evaluating on the twin) and the chat."""
+        if self.llm is not None:
+            raise RuntimeError("the control plane has a language model already")
+        self.llm = LLMService(
+            self.bus,
+            backend,
+            transactions=self.transactions,
+            triggers=self.triggers,
+            world=self.world,
+            evaluator=self.evaluation,
+            clock=self.clock,
+            config=config,
+        )
+        self.chat = ChatService(self.llm)
+        return self.llm
+
+    async def serve_robots(
+        self, host: str = "127.0.0.1", port: int = 0, *, node_timeout: float = 5.0
+    ) -> RobotBridge:
+        """Open the Thrift robot port on ``host:port`` (0: any free port); returns the bridge."""
+        if self.bridge is None:
+            bridge = RobotBridge(
+                self.bus,
+                self.resources,
+                host=host,
+                port=port,
+                catalogue=self.catalogue,
+                node_timeout=node_timeout,
+            )
+            await bridge.start()
+            self.bridge = bridge
+        return self.bridge
 
     async def add_robot(self, node: RobotNode) -> InProcessLink:
         """Connect an in-process robot node and start it."""
@@ -111,6 +161,12 @@ class ControlPlane:
 
     async def stop(self) -> None:
         """Stop robots and services; idempotent."""
+        if self.bridge is not None:
+            await self.bridge.stop()
+            self.bridge = None
+        if self.llm is not None:
+            await self.llm.stop()
+            await self.llm.backend.aclose()
         await self.triggers.stop()
         await self.transactions.stop()
         for link in self.links:

@@ -25,7 +25,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from ..vocabulary import Direct, LoomoDrivesTo, NamedLocation, Response
 from .exceptions import (

@@ -6,13 +6,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from ..backends import GUIDES
+from ..backends import BACKENDS, GUIDES
 from ..prompts import PROMPTS
 
 __all__ = ["BACKENDS", "IDENTITY_FIELDS", "RunConfig"]
 
-#: The backend kinds a run can use.
-BACKENDS = ("local", "openai")
 
 #: The fields that decide what an answer is; a result file only resumes under the same values.
 #: ``limit``, ``batch`` and ``output`` are not among them: raising the limit extends a run,

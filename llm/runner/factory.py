@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-from pathlib import Path
 from typing import Any
 
-from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared.locations import DEFAULT_LOCATIONS
 
-from ..backends import Backend, LocalBackend, LocalModelConfig, OpenAICompatibleBackend, model_location
+from .. import backends
+from ..backends import Backend, LocalModelConfig
 from ..vocabulary import response_schema
 from .config import RunConfig
 
@@ -20,23 +19,19 @@ __all__ = ["make_backend", "schema_digest", "schema_for"]
 def make_backend(config: RunConfig) -> Backend:
     """A new backend for ``config`` (the local model loads on first use)."""
     if config.backend == "openai":
-        assert config.base_url and config.model  # RunConfig checks both
-        return OpenAICompatibleBackend(
-            config.base_url, config.model, api_key=os.environ.get("OPENAI_API_KEY")
-        )
-    return LocalBackend(local_model_config(config))
+        return backends.make_backend("openai", model=config.model, base_url=config.base_url)
+    return backends.make_backend(config.backend, **_local_options(config))
 
 
 def local_model_config(config: RunConfig) -> LocalModelConfig:
-    """The local backend's settings: model, adapter, guide and batch size from ``config``."""
-    options: dict[str, Any] = {
-        "guide": config.guide if config.guided else None,
-        "max_batch": config.batch,
-        "adapter": Path(config.adapter) if config.adapter else None,
-    }
-    if config.model:
-        options.update(model_location(config.model))
-    return LocalModelConfig(**options)
+    """The local backend's settings for ``config`` (model, adapter, guide and batch size)."""
+    return backends.local_config(**_local_options(config))
+
+
+def _local_options(config: RunConfig) -> dict[str, Any]:
+    # RunConfig.adapter None means the untuned model (the CLI resolves the default adapter itself)
+    guide = config.guide if config.guided else None
+    return {"model": config.model, "adapter": config.adapter, "guide": guide, "max_batch": config.batch}
 
 
 def schema_for(config: RunConfig) -> dict[str, Any] | None:

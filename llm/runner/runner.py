@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from ..backends import Backend, GenerationRequest
 from ..choices import ChoiceSettings, chat_for

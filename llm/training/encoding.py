@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from ..backends._chat import render_prompt
 from ..backends.base import Message

@@ -5,9 +5,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from txrobot.shared.failures import FailureCode
 from txrobot.shared.models import Sharing, Transaction
 from txrobot.shared.verdict import Failure
-from txrobot.twin.exceptions import FailureCode
 
 from .path_length import PathLengthDistance
 

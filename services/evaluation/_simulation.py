@@ -9,11 +9,11 @@ from typing import Any
 
 from txrobot.services.trigger._template import EVENT_PREFIX
 from txrobot.shared.catalogue import EMERGENCY_STOP, INTERNAL_TASKS
+from txrobot.shared.failures import FailureCode
 from txrobot.shared.models import Task, Transaction
 from txrobot.shared.robot import TaskContext, TaskFailed
 from txrobot.shared.verdict import Failure, TraceEntry
 from txrobot.twin import Apartment, SimConfig, SimLoomo, SimulatedUser, SimWorld, failure_code
-from txrobot.twin.exceptions import FailureCode
 
 from ._assignment import Robot
 

@@ -7,13 +7,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from txrobot.services.transaction import AttributeWeight
+from txrobot.shared.loomo import LOOMO_DRIVE
 from txrobot.shared.robot import TaskFailed
 from txrobot.shared.world import WorldView
 from txrobot.twin import TwinMap, drive_target, twin_map
 
 __all__ = ["UNREACHABLE_CM", "PathLengthDistance"]
 
-_DRIVE = "LoomoDrive"
 UNREACHABLE_CM = 1e7
 """The weight of a robot that cannot reach the target: any robot that can is preferred."""
 
@@ -36,7 +36,7 @@ class PathLengthDistance(AttributeWeight):
         self._cache_size = cache_size
 
     def weight(self, argument: str, tasks: Sequence[Any], robot: str) -> float:
-        drive = next((task for task in tasks if task.kind == _DRIVE), None)
+        drive = next((task for task in tasks if task.kind == LOOMO_DRIVE), None)
         pose = self._world.poses.get(robot)
         if drive is None or pose is None:
             return 0.0

@@ -23,11 +23,11 @@ from txrobot.services.resource import ResourceService
 from txrobot.services.transaction import TransactionInput, TransactionService
 from txrobot.services.trigger import TriggerInput, TriggerService
 from txrobot.shared.catalogue import EMERGENCY_STOP, Catalogue
+from txrobot.shared.failures import FailureCode
 from txrobot.shared.models import ResourceState, Transaction, Trigger
 from txrobot.shared.verdict import Failure, Verdict
 from txrobot.shared.world import WorldView
 from txrobot.twin import APARTMENT, Apartment, SimConfig, twin_map
-from txrobot.twin.exceptions import FailureCode
 
 from ._assignment import Robot, assign
 from ._simulation import Outcome, simulate

@@ -1,8 +1,7 @@
-"""Gateway: REST + websocket API (FastAPI/uvicorn) and the Thrift robot-node protocol."""
+"""Gateway: the REST + websocket API (FastAPI/uvicorn) over the control plane's services."""
 
 from .app import create_app
 from .config import GatewayConfig
-from .robot_bridge import RobotBridge
 from .server import Gateway
 
-__all__ = ["Gateway", "GatewayConfig", "RobotBridge", "create_app"]
+__all__ = ["Gateway", "GatewayConfig", "create_app"]

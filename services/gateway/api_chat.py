@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from txrobot.services.chat import ChatService, ChatSessionView, ChatState
 from txrobot.services.exceptions import Unavailable
 
-from ._deps import require_token
+from ._deps import plane_of, require_token
 from ._errors import ERROR_RESPONSES
 
 __all__ = ["ChatInput", "ChatPick", "router"]
@@ -36,7 +36,7 @@ class ChatPick(BaseModel):
 
 def chat_of(request: Request) -> ChatService:
     """The chat service, or 503 if the gateway runs without a language model."""
-    service = getattr(request.app.state, "chat", None)
+    service = plane_of(request).chat
     if service is None:
         raise Unavailable("this gateway runs without a language model, so without the chat")
     return service

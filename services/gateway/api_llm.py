@@ -9,7 +9,7 @@ from txrobot.llm import PROMPTS, ChoiceSettings
 from txrobot.services.exceptions import InvalidArgument, Unavailable
 from txrobot.services.llm import Execution, LLMService, RequestRecord, RequestState
 
-from ._deps import require_token
+from ._deps import plane_of, require_token
 from ._errors import ERROR_RESPONSES
 
 __all__ = ["ChooseRequest", "LLMStatus", "UserRequest", "router"]
@@ -51,7 +51,7 @@ class LLMStatus(BaseModel):
 
 def llm_of(request: Request) -> LLMService:
     """The LLM service, or 503 if the gateway runs without one."""
-    service = getattr(request.app.state, "llm", None)
+    service = plane_of(request).llm
     if service is None:
         raise Unavailable("this gateway runs without a language model")
     return service

@@ -12,7 +12,6 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from txrobot import __version__
-from txrobot.services.chat import ChatService
 from txrobot.webui import WEBUI_DIR
 
 from . import (
@@ -34,7 +33,6 @@ from .schemas import Health
 from .websocket import events_socket
 
 if TYPE_CHECKING:
-    from txrobot.services.llm import LLMService
     from txrobot.system import ControlPlane
 
 __all__ = ["create_app"]
@@ -46,22 +44,17 @@ Errors are JSON `{"error": {"type", "message", "field", "details"}}`.
 """
 
 
-def create_app(
-    plane: ControlPlane,
-    token: str,
-    config: GatewayConfig | None = None,
-    robot_port: int = 0,
-    llm: LLMService | None = None,
-) -> FastAPI:
-    """An app serving ``plane`` (and ``llm``, if given); ``token`` guards mutating calls and the websocket."""
+def create_app(plane: ControlPlane, token: str, config: GatewayConfig | None = None) -> FastAPI:
+    """An app serving ``plane``'s services; ``token`` guards mutating calls and the websocket.
+
+    The app builds no service: the language model, the chat and the robot port are the plane's
+    (``plane.llm``, ``plane.chat``, ``plane.bridge``), each absent when the plane has none.
+    """
     config = config or GatewayConfig()
     app = FastAPI(title="txrobot", version=__version__, description=_DESCRIPTION)
     app.state.plane = plane
     app.state.token = token
     app.state.config = config
-    app.state.robot_port = robot_port
-    app.state.llm = llm
-    app.state.chat = ChatService(llm) if llm is not None else None
     app.state.llm_rate = RateLimit(config.llm_requests_per_minute, config.llm_burst)
     install_error_handlers(app)
     app.add_middleware(BodyLimit, max_bytes=config.max_body_bytes)
@@ -75,10 +68,10 @@ def create_app(
     @app.get("/health", response_model=Health, tags=["health"])
     async def health(request: Request) -> Health:
         """Liveness; open without a token."""
-        robots = await plane_of(request).resources.robots()
-        return Health(
-            status="ok", version=__version__, robots=len(robots), robot_port=request.app.state.robot_port
-        )
+        plane = plane_of(request)
+        robots = await plane.resources.robots()
+        port = plane.bridge.port if plane.bridge is not None else 0
+        return Health(status="ok", version=__version__, robots=len(robots), robot_port=port)
 
     return app
 

@@ -1,4 +1,4 @@
-"""The gateway process: uvicorn serving the app, and the Thrift robot bridge."""
+"""The HTTP server: uvicorn serving the app over the control plane (REST and the event websocket)."""
 
 from __future__ import annotations
 
@@ -12,10 +12,8 @@ import uvicorn
 from ._auth import resolve_token
 from .app import create_app
 from .config import GatewayConfig
-from .robot_bridge import RobotBridge
 
 if TYPE_CHECKING:
-    from txrobot.services.llm import LLMService
     from txrobot.system import ControlPlane
 
 __all__ = ["Gateway"]
@@ -24,22 +22,12 @@ log = logging.getLogger(__name__)
 
 
 class Gateway:
-    """Serves ``plane`` over HTTP/websocket and Thrift until stopped."""
+    """Serves ``plane`` (its services as the composition root built them) over HTTP until stopped."""
 
-    def __init__(
-        self, plane: ControlPlane, config: GatewayConfig | None = None, *, llm: LLMService | None = None
-    ) -> None:
+    def __init__(self, plane: ControlPlane, config: GatewayConfig | None = None) -> None:
         self.plane = plane
-        self.llm = llm
         self.config = config or GatewayConfig()
         self.token, self.token_generated = resolve_token(self.config.token, self.config.state_dir)
-        self.bridge = RobotBridge(
-            plane.bus,
-            plane.resources,
-            host=self.config.robot_host,
-            port=self.config.robot_port,
-            catalogue=plane.catalogue,
-        )
         self._server: uvicorn.Server | None = None
         self._serving: asyncio.Task[None] | None = None
         self.port = self.config.port
@@ -50,9 +38,8 @@ class Gateway:
         return f"http://{self.config.host}:{self.port}"
 
     async def start(self) -> None:
-        """Start the Thrift bridge and the HTTP server; returns once both listen."""
-        robot_port = await self.bridge.start()
-        app = create_app(self.plane, self.token, self.config, robot_port=robot_port, llm=self.llm)
+        """Start the HTTP server; returns once it listens."""
+        app = create_app(self.plane, self.token, self.config)
         uv_config = uvicorn.Config(
             app,
             host=self.config.host,
@@ -82,7 +69,6 @@ class Gateway:
                 async with asyncio.timeout(5):  # unlike wait_for (3.11), never loses a cancellation
                     await self._serving
             self._server = self._serving = None
-        await self.bridge.stop()
 
     async def __aenter__(self) -> Gateway:
         await self.start()

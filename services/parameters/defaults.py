@@ -1,8 +1,9 @@
-"""The parameters every deployment has, with the apartment's named locations.
+"""The parameters every deployment has.
 
-The map's named locations live here so that the LLM prompt, the evaluation
-set and the map all use the same names (the twin issue replaces the
-coordinates with those of its MJCF apartment).
+``map.locations`` starts from the map's named locations,
+:data:`~txrobot.shared.locations.DEFAULT_LOCATIONS` (re-exported here), the
+names and coordinates that the LLM prompt, the evaluation set and the twin's
+apartment use too.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from .service import ParameterSpec
 
@@ -28,17 +31,6 @@ class Location(BaseModel):
 
 
 LocationName = Annotated[str, Field(min_length=1, max_length=64)]
-
-DEFAULT_LOCATIONS: dict[str, dict[str, float]] = {
-    "living room": {"x_cm": 250.0, "y_cm": 250.0},
-    "kitchen": {"x_cm": 750.0, "y_cm": 250.0},
-    "bedroom": {"x_cm": 250.0, "y_cm": 750.0},
-    "bathroom": {"x_cm": 750.0, "y_cm": 750.0},
-    "hallway": {"x_cm": 500.0, "y_cm": 500.0},
-    "T1": {"x_cm": 150.0, "y_cm": 150.0},
-    "T2": {"x_cm": 850.0, "y_cm": 150.0},
-    "T3": {"x_cm": 500.0, "y_cm": 850.0},
-}
 
 
 def default_parameters() -> list[ParameterSpec]:

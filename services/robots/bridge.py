@@ -1,4 +1,4 @@
-"""The server side of the robot-node protocol (``RobotGateway`` over Thrift).
+"""The robot port: the server side of the robot-node protocol (``RobotGateway`` over Thrift).
 
 Robot nodes call ``RobotGateway``; the bridge maps each call onto the
 resource service and the bus. For every registered robot it opens a client

@@ -3,7 +3,7 @@
 This is the one home of the protocol between the transaction service (which
 sends commands) and whatever stands for a robot on the bus: an in-process
 node (:class:`~txrobot.shared.robot.InProcessLink`) or the gateway's session
-of a Thrift robot node (:mod:`txrobot.services.gateway.robot_bridge`).
+of a Thrift robot node (:mod:`txrobot.services.robots`).
 
 * ``robot.<robot>.task.start``: a request, :class:`StartTask`, sent by the
   transaction service; the node replies with a :class:`StartReply`;

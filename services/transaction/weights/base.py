@@ -3,8 +3,10 @@
 A transaction's ``attributes`` map names weights to an argument string. When
 the scheduler can lease a task list from several robots, it prefers the
 choice with the least total weight (after fewest dangling resources and
-lowest priorities taken over; thesis 3.2.1). The twin later provides the path
-length to a drive target as such a weight.
+lowest priorities taken over; thesis 3.2.1). The ``distance`` weight is the
+path length to a drive target on the twin's map
+(:class:`~txrobot.services.evaluation.PathLengthDistance`), or the
+straight-line distance without the twin (:class:`.StraightLineDistance`).
 """
 
 from __future__ import annotations

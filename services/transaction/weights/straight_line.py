@@ -6,21 +6,21 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from txrobot.shared.loomo import LOOMO_DRIVE
 from txrobot.shared.world import WorldView
 
 from .base import AttributeWeight
 
 __all__ = ["StraightLineDistance"]
 
-_DRIVE = "LoomoDrive"
-
 
 class StraightLineDistance(AttributeWeight):
     """Centimetres from the robot's last pose to the first drive target of the list.
 
-    A stand-in for the twin's path length (which knows walls): with it,
-    "drive to the kitchen" goes to the closer robot. A list without a drive,
-    or a robot without a known pose, weighs 0 (no preference).
+    The ``distance`` weight of a control plane without the twin (the twin's
+    :class:`~txrobot.services.evaluation.PathLengthDistance` knows walls): with
+    it, "drive to the kitchen" goes to the closer robot. A list without a
+    drive, or a robot without a known pose, weighs 0 (no preference).
     """
 
     name = "distance"
@@ -29,7 +29,7 @@ class StraightLineDistance(AttributeWeight):
         self._world = world
 
     def weight(self, argument: str, tasks: Sequence[Any], robot: str) -> float:
-        drive = next((task for task in tasks if task.kind == _DRIVE), None)
+        drive = next((task for task in tasks if task.kind == LOOMO_DRIVE), None)
         start = self._world.position(robot)
         if drive is None or start is None:
             return 0.0

@@ -1,0 +1,73 @@
+"""The one backend factory: a backend chosen by name, with a clear error for an unknown one."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .base import Backend
+
+if TYPE_CHECKING:
+    from .local_config import LocalModelConfig
+
+__all__ = ["BACKENDS", "DEFAULT_ADAPTER_CHOICE", "local_config", "make_backend"]
+
+#: The backend names: the local model in process, or an OpenAI-compatible server.
+BACKENDS = ("local", "openai")
+
+#: ``adapter=`` value meaning the embedded model's committed adapter (the local backend's default).
+DEFAULT_ADAPTER_CHOICE = "default"
+
+
+def make_backend(
+    name: str,
+    *,
+    model: str | Path | None = None,
+    base_url: str | None = None,
+    adapter: str | Path | None = DEFAULT_ADAPTER_CHOICE,
+    api_key: str | None = None,
+    **local: Any,
+) -> Backend:
+    """A new backend named ``name`` (a local model loads on first use, so this is quick).
+
+    ``local``: a GGUF file or Hugging Face folder (default: the embedded SmolLM2-135M), a LoRA
+    ``adapter`` folder (``"default"``: the embedded model's committed one; ``None``: none), and
+    further :class:`~txrobot.llm.backends.LocalModelConfig` fields as keywords (``guide``,
+    ``max_batch``, ...). ``openai``: ``base_url`` and ``model`` (the model's name) are required;
+    ``api_key`` defaults to ``$OPENAI_API_KEY``.
+    """
+    if name == "openai":
+        return _openai(model, base_url, api_key, local)
+    if name == "local":
+        return _local(model, adapter, local)
+    raise ValueError(f"unknown backend {name!r} (known: {', '.join(BACKENDS)})")
+
+
+def _openai(model: str | Path | None, base_url: str | None, api_key: str | None, extra: dict) -> Backend:
+    if not base_url or not model:
+        raise ValueError("the openai backend needs a base URL and a model name")
+    if extra:
+        raise ValueError(f"the openai backend takes no {', '.join(sorted(extra))}")
+    from .openai_compatible import OpenAICompatibleBackend
+
+    return OpenAICompatibleBackend(base_url, str(model), api_key=api_key or os.environ.get("OPENAI_API_KEY"))
+
+
+def _local(model: str | Path | None, adapter: str | Path | None, options: dict[str, Any]) -> Backend:
+    from .local import LocalBackend
+
+    return LocalBackend(local_config(model=model, adapter=adapter, **options))
+
+
+def local_config(
+    *, model: str | Path | None = None, adapter: str | Path | None = DEFAULT_ADAPTER_CHOICE, **options: Any
+) -> LocalModelConfig:
+    """The local backend's settings, with the same meaning of ``model`` and ``adapter`` as above."""
+    from .local_config import LocalModelConfig, model_location
+
+    if adapter != DEFAULT_ADAPTER_CHOICE:
+        options["adapter"] = Path(adapter) if adapter else None
+    if model:
+        options.update(model_location(model))
+    return LocalModelConfig(**options)
