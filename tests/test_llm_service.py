@@ -50,9 +50,8 @@ async def test_chosen_plan_passes_the_twin_and_runs(plane, add_loomo):
     assert record.state is RequestState.EXECUTED
     tx = await plane.transactions.get(execution.transaction)
     assert tx.label == record.id and tx.attributes == {"distance": ""}
-    await eventually(
-        lambda: plane.transactions._records[execution.transaction].tx.state is TransactionState.FINISHED
-    )
+    ended = await plane.transactions.wait(execution.transaction, timeout=10)
+    assert ended.state is TransactionState.FINISHED
 
 
 async def test_plan_the_twin_rejects_does_not_run_and_the_user_may_pick_again(plane, add_loomo):
