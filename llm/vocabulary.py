@@ -30,7 +30,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, RootModel
+from pydantic import BaseModel, ConfigDict, Field, RootModel, field_validator
 
 __all__ = [
     "EMERGENCY_STOP",
@@ -130,6 +130,13 @@ class LoomoWaitsForUserResponse(_Strict):
     """Wait for the user's answer; another answer or none raises LoomoBadUserResponseReceived."""
 
     LoomoWaitsForUserResponse: Literal["yes", "no"]
+
+    @field_validator("LoomoWaitsForUserResponse", mode="before")
+    @classmethod
+    def _normalise_case(cls, value: object) -> object:
+        # The thesis' own labels write "Yes" (§5.1.2): case and surrounding blanks carry no meaning,
+        # so "Yes", " NO " are read as yes / no. Anything else ("maybe", "y") is still refused.
+        return value.strip().lower() if isinstance(value, str) else value
 
 
 Instruction = (

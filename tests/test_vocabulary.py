@@ -70,3 +70,33 @@ def test_the_schema_demands_non_empty_lists_and_validates_the_example():
     jsonschema.validate(EVERYTHING, schema)
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate([], schema)
+
+
+def _wait(expected: str) -> list:
+    return [{"Direct": {"instructions": [{"LoomoWaitsForUserResponse": expected}]}}]
+
+
+@pytest.mark.parametrize(
+    ("written", "read"),
+    [
+        pytest.param("Yes", "yes", id="thesis-capitalised"),
+        pytest.param("NO", "no", id="upper-case"),
+        pytest.param(" yes ", "yes", id="blanks"),
+        pytest.param("no", "no", id="canonical"),
+    ],
+)
+def test_a_yes_or_no_in_any_case_is_read_as_yes_or_no(written, read):
+    """Regression: {"LoomoWaitsForUserResponse": "Yes"} was refused though the thesis' labels write it."""
+    response = Response.model_validate(_wait(written))
+    assert response.model_dump(mode="json") == _wait(read)
+
+
+@pytest.mark.parametrize("written", [pytest.param(v, id=v) for v in ("maybe", "y", "yes!", "oui", "")])
+def test_an_answer_other_than_yes_or_no_is_still_refused(written):
+    with pytest.raises(ValidationError, match="'yes' or 'no'"):
+        Response.model_validate(_wait(written))
+
+
+def test_the_guide_still_writes_only_the_canonical_yes_and_no():
+    schema = json.dumps(response_schema())
+    assert '"yes"' in schema and '"Yes"' not in schema
