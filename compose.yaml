@@ -4,6 +4,13 @@
 #
 # Compose specification: no `version:` key. Every setting comes from the
 # environment (or an .env file next to this one); the defaults need none.
+#
+# Robot secrets: the Thrift robot port authenticates every robot node. Create
+# robot-secrets.json next to this file once (a JSON object robot -> secret):
+#
+#   python3 -c 'import json, secrets; print(json.dumps({r: secrets.token_urlsafe(32) for r in ("loomo-1", "loomo-2")}))' > robot-secrets.json
+#
+# (or TXROBOT_ROBOT_SECRETS_FILE=PATH); see docs/deployment.md.
 
 x-txrobot-image: &txrobot-image
   # One image for all three services: the gateway by default, `txrobot node`
@@ -18,6 +25,10 @@ services:
     environment:
       # Empty: the gateway generates a token once and keeps it in the state volume.
       TXROBOT_TOKEN: ${TXROBOT_TOKEN:-}
+      # The robots' secrets ({robot: secret}); the robot port refuses nodes without a valid one.
+      TXROBOT_ROBOT_SECRETS: /run/secrets/robot-secrets
+    secrets:
+      - robot-secrets
     ports:
       # REST API and websocket; e.g. TXROBOT_API_PUBLISH=127.0.0.1:8765 for this host only.
       - "${TXROBOT_API_PUBLISH:-8765}:8765"
@@ -46,6 +57,10 @@ services:
       TXROBOT_LISTEN: 0.0.0.0:9100
       TXROBOT_ADVERTISE: loomo-1
       TXROBOT_API: http://txrobot:8765
+      # The node presents its entry of the secrets file.
+      TXROBOT_ROBOT_SECRET_FILE: /run/secrets/robot-secrets
+    secrets:
+      - robot-secrets
     depends_on:
       txrobot:
         condition: service_healthy
@@ -72,6 +87,8 @@ services:
       <<: *node-environment
       TXROBOT_ROBOT: loomo-2
       TXROBOT_ADVERTISE: loomo-2
+    secrets:
+      - robot-secrets
     depends_on:
       txrobot:
         condition: service_healthy
@@ -80,3 +97,7 @@ services:
 
 volumes:
   txrobot-state:
+
+secrets:
+  robot-secrets:
+    file: ${TXROBOT_ROBOT_SECRETS_FILE:-./robot-secrets.json}

@@ -1,36 +1,70 @@
 """A fleet of simulated robots that register over Thrift and send heartbeats, like ``ThriftLink``.
 
-Each robot is registered with the five Loomo resources (``registerRobot``
-over the project's ``ThriftClient``), then beats over its own TCP connection
-with at most one call in flight: pre-encoded ``heartbeat(robot)`` calls of
-the strict binary protocol (buffered transport), each answer checked against
+Each robot has its own RobotNode server (it answers the gateway's ``ping``
+with the robot id, as a node must) and its own TCP connection to the
+gateway, on which it registers with the five Loomo resources and its secret
+(``registerRobot`` through thriftpy2's asyncio client: the connection is
+then authenticated as that robot, like ``ThriftLink``'s), then beats with
+at most one call in flight: pre-encoded ``heartbeat(robot)`` calls of the
+strict binary protocol (buffered transport), each answer checked against
 the one expected byte string. :func:`beat_step` runs R robots at H Hz and
-matches the beats the server recorded with the ones sent.
+matches the beats the server recorded with the ones sent. The secrets are
+:func:`secret_of` each robot; :func:`write_secrets` writes them for the
+server (``TXROBOT_ROBOT_SECRETS``).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 import random
-import socket
 import struct
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from _gateway import HOST, Beats, ServerProcess
 from _stats import nanmedian, percentile, quiet_gc
+from thriftpy2.contrib.aio.client import TAsyncClient
+from thriftpy2.contrib.aio.protocol.binary import TAsyncBinaryProtocolFactory
+from thriftpy2.contrib.aio.socket import TAsyncSocket
+from thriftpy2.contrib.aio.transport.buffered import TAsyncBufferedTransportFactory
 
 from txrobot.idl import txrobot_thrift as _t
-from txrobot.shared._thrift import ThriftClient
+from txrobot.shared._thrift import ThriftServer
 from txrobot.shared.models import model_to_thrift
 from txrobot.twin.fake_loomo import FakeLoomo
 
 _HEARTBEAT = b"heartbeat"
 _REPLY = struct.pack("!II", 0x80010002, len(_HEARTBEAT)) + _HEARTBEAT + struct.pack("!i", 0) + b"\x00"
 """The binary-protocol reply of a successful void ``heartbeat`` call with seqid 0 (22 bytes)."""
+
+
+def robot_name(index: int) -> str:
+    return f"bench-{index}"
+
+
+def secret_of(robot: str) -> str:
+    """The benchmark's secret of ``robot`` (known to both sides; never a real deployment's)."""
+    return f"{robot}-bench-secret-0123456789"
+
+
+def write_secrets(path: Path, count: int) -> None:
+    """The ``{robot: secret}`` file of the first ``count`` robots, for ``TXROBOT_ROBOT_SECRETS``."""
+    path.write_text(json.dumps({robot_name(i): secret_of(robot_name(i)) for i in range(count)}))
+
+
+class _Node:
+    """A robot's RobotNode server: answers ``ping`` (registration checks it); nothing else is called."""
+
+    def __init__(self, robot: str) -> None:
+        self.robot = robot
+
+    async def ping(self) -> str:
+        return self.robot
 
 
 def heartbeat_call(robot: str) -> bytes:
@@ -105,45 +139,35 @@ class Fleet:
         self.server = server
         self.register_concurrency = register_concurrency
         self.robots: list[Robot] = []
-        # Registration needs a callback address; nothing calls it (no transaction runs on these robots).
-        self._callback = socket.socket()
-        self._callback.bind((HOST, 0))
-        self._callback.listen()
+        self._nodes: list[ThriftServer] = []
 
     async def grow(self, count: int) -> float:
         """Register and connect robots up to ``count``; returns the seconds the registration took."""
         if count <= len(self.robots):
             return 0.0
         started = time.perf_counter()
-        names = [f"bench-{i}" for i in range(len(self.robots), count)]
-        await self._register(names)
-        registered = time.perf_counter() - started
-        gate = asyncio.Semaphore(16)
+        names = [robot_name(i) for i in range(len(self.robots), count)]
+        gate = asyncio.Semaphore(self.register_concurrency)
 
-        async def open_one(name: str) -> Robot:
+        async def register(name: str) -> Robot:
             async with gate:
-                reader, writer = await asyncio.open_connection(HOST, self.server.thrift_port)
-            return Robot(name, reader, writer, heartbeat_call(name))
+                return await self._register(name)
 
-        self.robots += await asyncio.gather(*(open_one(n) for n in names))
-        return registered
+        self.robots += await asyncio.gather(*(register(n) for n in names))
+        return time.perf_counter() - started
 
-    async def _register(self, names: list[str]) -> None:
-        """``registerRobot`` each name, ``register_concurrency`` calls at a time."""
-        callback_port = self._callback.getsockname()[1]
-        queue = list(reversed(names))
-
-        async def register() -> None:
-            client = ThriftClient(_t.RobotGateway, HOST, self.server.thrift_port, timeout=60)
-            try:
-                while queue:
-                    name = queue.pop()
-                    resources = [model_to_thrift(r) for r in FakeLoomo(name).resources()]
-                    await client.call("registerRobot", name, resources, HOST, callback_port)
-            finally:
-                client.close()
-
-        await asyncio.gather(*(register() for _ in range(self.register_concurrency)))
+    async def _register(self, name: str) -> Robot:
+        """Serve the robot's RobotNode, connect, ``registerRobot`` on that connection; the beat connection."""
+        node = ThriftServer(_t.RobotNode, _Node(name), HOST, 0)
+        self._nodes.append(node)
+        callback_port = await node.start()
+        sock = TAsyncSocket(HOST, self.server.thrift_port, socket_timeout=None, connect_timeout=60_000)
+        transport = TAsyncBufferedTransportFactory().get_transport(sock)
+        await transport.open()
+        client = TAsyncClient(_t.RobotGateway, TAsyncBinaryProtocolFactory().get_protocol(transport))
+        resources = [model_to_thrift(r) for r in FakeLoomo(name).resources()]
+        await client.registerRobot(name, resources, HOST, callback_port, secret_of(name))
+        return Robot(name, sock.reader, sock.writer, heartbeat_call(name))
 
     async def close(self) -> None:
         for robot in self.robots:
@@ -151,7 +175,8 @@ class Fleet:
         for robot in self.robots:
             with contextlib.suppress(OSError):
                 await robot.writer.wait_closed()
-        self._callback.close()
+        for node in self._nodes:
+            await node.stop()
         await asyncio.sleep(0.2)  # let the server see every EOF before anything else runs
 
 

@@ -105,7 +105,9 @@ class _BareRobotGateway:
     def __init__(self, beats: Beats) -> None:
         self._record = beats.append
 
-    async def registerRobot(self, robot: str, resources: list[Any], host: str, port: int) -> list[Any]:
+    async def registerRobot(
+        self, robot: str, resources: list[Any], host: str, port: int, secret: str = ""
+    ) -> list[Any]:
         return resources
 
     async def heartbeat(self, robot: str) -> None:

@@ -8,14 +8,18 @@ Run from the repository root::
 The txrobot gateway and the bare baseline run in fresh spawned processes
 (see ``_gateway.py``); this process is only the load generator.
 
-R robots, each registered over Thrift with the five Loomo resources
-(``--register-concurrency`` calls at a time), beat at H Hz, each over its own
-TCP connection with at most one call in flight, like ``ThriftLink``
-(``_fleet.py``: pre-encoded ``heartbeat(robot)`` calls of the binary
-protocol, buffered transport). The offered load R*H rises step by step
-(``--beat-steps``, then ``--bisect`` bisection steps at the failing R) until
-a step fails. A step passes while the p99 lag stays within 10 % of the
-heartbeat timeout (3 s -> 300 ms), at least 99 % of the offered beats are
+R robots, each registered over Thrift with the five Loomo resources and its
+secret (``--register-concurrency`` calls at a time; the txrobot server
+authenticates them, as ``txrobot up`` does by default, from a secrets file
+this script writes and names in ``TXROBOT_ROBOT_SECRETS``; the gateway pings
+each robot's own RobotNode server), beat at H Hz, each over its own TCP
+connection (the one it registered, and so authenticated, on) with at most
+one call in flight, like ``ThriftLink`` (``_fleet.py``: pre-encoded
+``heartbeat(robot)`` calls of the binary protocol, buffered transport).
+The offered load R*H rises step by step (``--beat-steps``, then
+``--bisect`` bisection steps at the failing R) until a step fails. A step
+passes while the p99 lag stays within 10 % of the heartbeat timeout
+(3 s -> 300 ms), at least 99 % of the offered beats are
 processed and no call fails. Lag = (time the server processed the beat) -
 (time it was due on the robot's schedule) - (client stall: how late this
 process itself sent it, beyond waiting for the previous answer), so it
@@ -37,10 +41,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import random
+import tempfile
+from pathlib import Path
 
 import _gateway
-from _fleet import Fleet, StepResult, beat_step
+from _fleet import Fleet, StepResult, beat_step, write_secrets
 from _gateway import ServerProcess
 from _hotspots import HotSpots, print_hot_spots
 from _stats import TIMES, Cell, percentile, print_table
@@ -323,6 +330,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 if __name__ == "__main__":
     arguments = parse_args()
+    secrets_dir = tempfile.TemporaryDirectory()
+    secrets_file = Path(secrets_dir.name) / "robot-secrets.json"
+    write_secrets(secrets_file, arguments.max_robots)
+    os.environ["TXROBOT_ROBOT_SECRETS"] = str(secrets_file)  # read by the spawned txrobot server
     _gateway.run(
         "bench_gateway_heartbeats: robot-heartbeat capacity of the gateway over Thrift, loopback",
         f"beat steps={len(arguments.beat_steps)} (max {arguments.max_robots} robots, "

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from pydantic import ValidationError
 
-from txrobot.shared.loomo import LoomoLimits
+from txrobot.shared.loomo import LOOMO_LIMITS, LoomoLimits
 
 from .exceptions import NotJSON, OutOfRange, SchemaViolation, UnknownLocation
 from .vocabulary import (
@@ -38,11 +38,11 @@ class Environment:
     """Named locations of the map."""
     limits: LoomoLimits = field(default_factory=LoomoLimits)
     """Head joint limits of the robot."""
-    max_coordinate_cm: int = 100_000
-    """Largest |x| or |y| of a coordinate."""
-    max_rotation_deg: int = 3600
+    max_coordinate_cm: int = LOOMO_LIMITS.max_coordinate_cm
+    """Largest |x| or |y| of a coordinate (the transaction service's task schemas check the same)."""
+    max_rotation_deg: int = LOOMO_LIMITS.max_rotation_deg
     """Largest |degrees| of one rotation."""
-    max_speech_chars: int = 500
+    max_speech_chars: int = LOOMO_LIMITS.max_speech_chars
     """Longest text to speak."""
 
     @classmethod

@@ -18,6 +18,7 @@ from typing import Any
 from txrobot.shared.catalogue import EMERGENCY_STOP as EMERGENCY_STOP_TASK
 from txrobot.shared.loomo import (
     LOOMO_DRIVE,
+    LOOMO_LIMITS,
     LOOMO_ROTATE,
     LOOMO_ROTATE_HEAD,
     LOOMO_TALK,
@@ -30,7 +31,7 @@ from . import vocabulary as v
 __all__ = ["DEFAULT_RESPONSE_TIMEOUT", "TASK_TABLE", "Translation", "tasks_of", "translate"]
 
 #: Seconds a LoomoWaitsForUserResponse waits before it counts as a bad response.
-DEFAULT_RESPONSE_TIMEOUT = 10.0
+DEFAULT_RESPONSE_TIMEOUT = LOOMO_LIMITS.default_response_timeout
 
 
 def _drive(instruction: v.LoomoDrivesTo) -> list[Task]:

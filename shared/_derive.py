@@ -6,6 +6,8 @@ The rule is mechanical so the IDL stays the single source:
 * a struct field keeps its name and type, except that a string field named
   ``*_json`` (a JSON document on the wire) becomes a field without the suffix
   holding the parsed JSON object;
+* a double field named ``*_at`` is a moment: wall-clock epoch seconds in Python
+  and on the wire, RFC 3339 (UTC) in JSON (:data:`~txrobot.shared.timestamps.Timestamp`);
 * required fields have no default; the others keep the IDL default.
 """
 
@@ -18,9 +20,12 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, create_model
 from thriftpy2.thrift import TType
 
+from .timestamps import Timestamp
+
 __all__ = ["JSON_SUFFIX", "derive_enum", "derive_model", "input_model", "model_to_thrift", "thrift_to_model"]
 
 JSON_SUFFIX = "_json"
+TIMESTAMP_SUFFIX = "_at"
 
 _SCALARS: dict[int, type] = {
     TType.STRING: str,
@@ -97,6 +102,8 @@ def derive_model(struct: type) -> type[BaseModel]:
             default = _python_default(defaults.get(name), annotation)
             if default is None:
                 annotation = annotation | None
+        if ttype == TType.DOUBLE and name.endswith(TIMESTAMP_SUFFIX):
+            annotation = Timestamp
         fields[name] = (annotation, default)
     model = create_model(struct.__name__, __base__=IdlModel, **fields)
     model.__doc__ = f"Derived from the IDL struct {struct.__name__}."

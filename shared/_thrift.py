@@ -1,21 +1,85 @@
-"""Small asyncio helpers over thriftpy2: a server on any port, a reconnecting client."""
+"""Small asyncio helpers over thriftpy2: a server on any port, a reconnecting client, TLS.
+
+thriftpy2's server has no per-connection context; :class:`ThriftServer`
+gives every accepted connection a :class:`Connection` (the peer address and
+a ``robot`` slot a handler may bind), readable in handler methods with
+:func:`current_connection`: each connection is served by its own asyncio
+task, and a :class:`contextvars.ContextVar` set in that task is what the
+handler sees.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import contextvars
+import logging
+import ssl
+import struct
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from thriftpy2.contrib.aio.client import TAsyncClient
 from thriftpy2.contrib.aio.processor import TAsyncProcessor
+from thriftpy2.contrib.aio.protocol import binary as _aio_binary
 from thriftpy2.contrib.aio.protocol.binary import TAsyncBinaryProtocolFactory
 from thriftpy2.contrib.aio.server import TAsyncServer
 from thriftpy2.contrib.aio.socket import TAsyncServerSocket, TAsyncSocket
 from thriftpy2.contrib.aio.transport.buffered import TAsyncBufferedTransportFactory
-from thriftpy2.thrift import TApplicationException
+from thriftpy2.protocol.exc import TProtocolException
+from thriftpy2.thrift import TApplicationException, TType
 from thriftpy2.transport import TTransportException
 
-__all__ = ["CONNECTION_ERRORS", "ThriftClient", "ThriftServer"]
+__all__ = [
+    "CONNECTION_ERRORS",
+    "Connection",
+    "ThriftClient",
+    "ThriftServer",
+    "client_tls_context",
+    "current_connection",
+    "server_tls_context",
+]
+
+log = logging.getLogger(__name__)
+
+#: What reading a malformed message raises (the connection is then closed).
+MALFORMED = (TProtocolException, struct.error, UnicodeDecodeError, RecursionError, ValueError, TypeError)
+
+#: Most elements a container on the wire may announce.
+MAX_CONTAINER = 1 << 20
+_WIRE_TYPES = frozenset(
+    {TType.BOOL, TType.BYTE, TType.I16, TType.I32, TType.I64, TType.DOUBLE, TType.STRING, TType.STRUCT}
+    | {TType.MAP, TType.SET, TType.LIST}
+)
+
+
+def _checked_container(*types_and_size: int) -> None:
+    *types, size = types_and_size
+    if any(t not in _WIRE_TYPES for t in types) or not 0 <= size <= MAX_CONTAINER:
+        raise TProtocolException(TProtocolException.INVALID_DATA, f"bad container header {types_and_size}")
+
+
+async def _read_list_begin(inbuf: Any) -> tuple[int, int]:
+    header = await _original_list_begin(inbuf)
+    _checked_container(*header)
+    return header
+
+
+async def _read_map_begin(inbuf: Any) -> tuple[int, int, int]:
+    header = await _original_map_begin(inbuf)
+    _checked_container(*header)
+    return header
+
+
+# Hardening of thriftpy2's asyncio binary protocol (0.7.1): a container header announcing 2**31
+# elements of an unknown type made its reader loop ~2**31 times without reading a byte, never
+# yielding, so one 12-byte frame froze the whole event loop. Headers are checked first now.
+_original_list_begin = getattr(_aio_binary, "_txrobot_list_begin", _aio_binary.read_list_begin)
+_original_map_begin = getattr(_aio_binary, "_txrobot_map_begin", _aio_binary.read_map_begin)
+_aio_binary._txrobot_list_begin, _aio_binary._txrobot_map_begin = _original_list_begin, _original_map_begin
+_aio_binary.read_list_begin, _aio_binary.read_map_begin = _read_list_begin, _read_map_begin
 
 #: What a broken or refused connection raises.
 CONNECTION_ERRORS = (
@@ -27,12 +91,54 @@ CONNECTION_ERRORS = (
 )
 
 
-class ThriftServer:
-    """A thriftpy2 asyncio server bound to ``host:port`` (0 picks a free port)."""
+@dataclass
+class Connection:
+    """One accepted connection, as its handler calls see it."""
 
-    def __init__(self, service: Any, handler: Any, host: str, port: int) -> None:
+    peer: Any = None
+    """The peer's address (``(host, port)`` for TCP)."""
+    robot: str | None = None
+    """The robot this connection authenticated as (set by the handler; ``None``: not yet)."""
+
+
+_CONNECTION: contextvars.ContextVar[Connection | None] = contextvars.ContextVar("connection", default=None)
+
+
+def current_connection() -> Connection:
+    """The connection the running handler call came in on (a fresh one outside a server)."""
+    connection = _CONNECTION.get()
+    if connection is None:  # called outside a ThriftServer connection (e.g. directly in a test)
+        connection = Connection()
+        _CONNECTION.set(connection)
+    return connection
+
+
+def server_tls_context(certfile: str | Path, keyfile: str | Path | None = None) -> ssl.SSLContext:
+    """A TLS server context (TLS 1.2 or newer) with the PEM certificate chain and key."""
+    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    context.minimum_version = ssl.TLSVersion.TLSv1_2
+    context.load_cert_chain(str(certfile), str(keyfile) if keyfile else None)
+    return context
+
+
+def client_tls_context(cafile: str | Path | None = None) -> ssl.SSLContext:
+    """A TLS client context that checks the server's certificate and host name.
+
+    ``cafile``: the PEM CA (or self-signed certificate) to trust; ``None`` trusts the system's CAs.
+    """
+    context = ssl.create_default_context(ssl.Purpose.SERVER_AUTH, cafile=str(cafile) if cafile else None)
+    context.minimum_version = ssl.TLSVersion.TLSv1_2
+    return context
+
+
+class ThriftServer:
+    """A thriftpy2 asyncio server bound to ``host:port`` (0 picks a free port), TLS with ``tls``."""
+
+    def __init__(
+        self, service: Any, handler: Any, host: str, port: int, *, tls: ssl.SSLContext | None = None
+    ) -> None:
         # client_timeout=None: thriftpy2 would otherwise cut persistent connections after 3 s.
-        self._socket = TAsyncServerSocket(host=host, port=port, client_timeout=None)
+        self._socket = TAsyncServerSocket(host=host, port=port, client_timeout=None, ssl_context=tls)
         self._server = TAsyncServer(TAsyncProcessor(service, handler), self._socket)
         self.host = host
         self.port = port
@@ -50,10 +156,29 @@ class ThriftServer:
         task = asyncio.current_task()
         assert task is not None
         self._connections[task] = client.writer
+        connection = Connection(peer=client.writer.get_extra_info("peername"))
+        _CONNECTION.set(connection)
         try:
-            await self._server.handle(client)
+            await self._serve(client, connection)
         finally:
             self._connections.pop(task, None)
+
+    async def _serve(self, client: Any, connection: Connection) -> None:
+        """Answer calls until the peer closes; a malformed message closes the connection, quietly."""
+        server = self._server
+        iprot = server.iprot_factory.get_protocol(server.itrans_factory.get_transport(client))
+        oprot = server.oprot_factory.get_protocol(server.otrans_factory.get_transport(client))
+        try:
+            while not client.reader.at_eof():
+                await server.processor.process(iprot, oprot)
+        except (TTransportException, ConnectionError):
+            pass
+        except MALFORMED as exc:
+            log.info("closing the connection from %s: malformed message: %r", connection.peer, exc)
+        except Exception:
+            log.exception("closing the connection from %s", connection.peer)
+        finally:
+            client.close()
 
     async def stop(self) -> None:
         """Stop accepting and close (idempotent)."""
@@ -76,14 +201,27 @@ class ThriftClient:
     """One connection to a Thrift service, opened lazily and reopened after a failure.
 
     Calls are serialised (a thriftpy2 connection carries one request at a
-    time) and bounded by ``timeout`` seconds.
+    time) and bounded by ``timeout`` seconds. ``tls`` makes it a TLS
+    connection; ``on_connect(client)`` runs on every new connection before
+    the call that opened it (e.g. to authenticate it).
     """
 
-    def __init__(self, service: Any, host: str, port: int, *, timeout: float = 5.0) -> None:
+    def __init__(
+        self,
+        service: Any,
+        host: str,
+        port: int,
+        *,
+        timeout: float = 5.0,
+        tls: ssl.SSLContext | None = None,
+        on_connect: Callable[[TAsyncClient], Awaitable[None]] | None = None,
+    ) -> None:
         self._service = service
         self.host = host
         self.port = port
         self.timeout = timeout
+        self.tls = tls
+        self.on_connect = on_connect
         self._client: Any = None
         self._lock = asyncio.Lock()
 
@@ -93,15 +231,25 @@ class ThriftClient:
             try:
                 async with asyncio.timeout(self.timeout):  # unlike wait_for, never loses a cancellation
                     if self._client is None:
-                        self._client = await self._connect()
+                        self._client = await self._open()
                     return await getattr(self._client, method)(*args)
-            except (*CONNECTION_ERRORS, TimeoutError):
-                self._drop()
+            except (*CONNECTION_ERRORS, TimeoutError, asyncio.CancelledError):
+                self._drop()  # a call cut short leaves its answer on the connection: never reuse it
                 raise
 
     def close(self) -> None:
         """Close the connection (idempotent)."""
         self._drop()
+
+    async def _open(self) -> TAsyncClient:
+        client = await self._connect()
+        if self.on_connect is not None:
+            try:
+                await self.on_connect(client)
+            except BaseException:
+                client.close()
+                raise
+        return client
 
     async def _connect(self) -> TAsyncClient:
         # thriftpy2 bounds each socket read and write with asyncio.wait_for, which on
@@ -109,7 +257,10 @@ class ThriftClient:
         # cancelled caller then runs on, and shutdowns waiting for it hang (a lost
         # cancel in about one of ten cancelled calls). The connect keeps its own
         # timeout (it runs in a thread); reads and writes are left to asyncio.timeout.
-        sock = TAsyncSocket(self.host, self.port, socket_timeout=None, connect_timeout=self.timeout * 1000)
+        timeout_ms = self.timeout * 1000
+        sock = TAsyncSocket(
+            self.host, self.port, socket_timeout=None, connect_timeout=timeout_ms, ssl_context=self.tls
+        )
         transport = TAsyncBufferedTransportFactory().get_transport(sock)
         await transport.open()
         sock.connect_timeout = None

@@ -1,7 +1,8 @@
 """What the system knows how to lease, run and react to.
 
 The catalogue holds the resource kinds (with their sharing), the task kinds
-(with the resource kinds each needs) and the event types. Services validate
+(with the resource kinds each needs and the schema of its parameters,
+:mod:`txrobot.shared.task_parameters`) and the event types. Services validate
 requests against it. :func:`default_catalogue` knows the Loomo, whose
 resources and tasks come from :mod:`txrobot.shared.loomo`; a deployment with
 other robots extends a catalogue with :meth:`Catalogue.add_resource_kind`,
@@ -13,10 +14,14 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Annotated, Any, ClassVar
+
+from pydantic import Field
 
 from txrobot.shared.bus import matches, validate_pattern
 from txrobot.shared.loomo import LOOMO_BAD_USER_RESPONSE, LOOMO_BASE, LOOMO_RESOURCES, LOOMO_TASKS
 from txrobot.shared.models import Sharing
+from txrobot.shared.task_parameters import OpenParameters, TaskParameters, TaskSite, TaskTiming
 
 __all__ = [
     "EMERGENCY_STOP",
@@ -24,7 +29,10 @@ __all__ = [
     "INTERNAL_TASKS",
     "SYSTEM_EVENT_TYPES",
     "Catalogue",
+    "EmergencyStopParameters",
+    "MAX_WAIT_SECONDS",
     "TaskKind",
+    "WaitParameters",
     "default_catalogue",
 ]
 
@@ -85,6 +93,31 @@ SYSTEM_TOPIC_PREFIXES = (
 )
 
 
+MAX_WAIT_SECONDS = 3600.0
+"""The longest ``Wait``."""
+
+EMERGENCY_STOP_CONFIRM_S = 5.0
+"""Seconds a robot has to confirm an emergency stop."""
+
+
+class WaitParameters(TaskParameters):
+    """``{"seconds"}``: wait that long (run by the transaction service on its clock)."""
+
+    exact: ClassVar[bool] = True
+
+    seconds: Annotated[float, Field(ge=0, le=MAX_WAIT_SECONDS)]
+
+    def expected_s(self, site: TaskSite) -> float:
+        return self.seconds
+
+
+class EmergencyStopParameters(TaskParameters):
+    """No parameters; a robot that does not confirm within :data:`EMERGENCY_STOP_CONFIRM_S` is named."""
+
+    def limit_s(self, site: TaskSite, timing: TaskTiming | None = None) -> float:
+        return self.timeout_s if self.timeout_s is not None else EMERGENCY_STOP_CONFIRM_S
+
+
 @dataclass(frozen=True)
 class TaskKind:
     """A task the system can run."""
@@ -95,6 +128,15 @@ class TaskKind:
     """Resource kinds the task needs, e.g. ``("LoomoBase",)``."""
     description: str = ""
     """One line for documentation and the API."""
+    parameters: type[TaskParameters] = OpenParameters
+    """The schema of its parameters (checked on submission; its timeout is derived from them)."""
+
+    def check(self, parameters: dict[str, Any], *, locations: Any = None) -> TaskParameters:
+        """``parameters`` as the schema reads them; pydantic's ``ValidationError`` if it refuses them.
+
+        ``locations`` (the map's named locations), when given, is what a named target must be one of.
+        """
+        return self.parameters.model_validate(parameters, context={"locations": locations})
 
 
 @dataclass
@@ -113,14 +155,20 @@ class Catalogue:
         _check_name(kind, "resource kind")
         self.resource_kinds[kind] = Sharing(sharing)
 
-    def add_task_kind(self, name: str, resources: Iterable[str], description: str = "") -> None:
-        """Declare a task kind and the resource kinds it needs."""
+    def add_task_kind(
+        self,
+        name: str,
+        resources: Iterable[str],
+        description: str = "",
+        parameters: type[TaskParameters] = OpenParameters,
+    ) -> None:
+        """Declare a task kind, the resource kinds it needs and the schema of its parameters."""
         _check_name(name, "task kind")
         needed = tuple(resources)
         unknown = [kind for kind in needed if kind not in self.resource_kinds]
         if unknown:
             raise ValueError(f"task kind {name!r} needs unknown resource kinds {unknown}")
-        self.task_kinds[name] = TaskKind(name, needed, description)
+        self.task_kinds[name] = TaskKind(name, needed, description, parameters)
 
     def add_event_type(self, event_type: str) -> None:
         """Declare an event type (a concrete topic)."""
@@ -148,11 +196,11 @@ def default_catalogue() -> Catalogue:
         catalogue.add_resource_kind(kind, sharing)
     tasks = {
         **LOOMO_TASKS,
-        EMERGENCY_STOP: ((LOOMO_BASE,), "Stop all motion of every robot."),
-        "Wait": ((), "Wait a number of seconds (run by the transaction service)."),
+        EMERGENCY_STOP: ((LOOMO_BASE,), "Stop all motion of every robot.", EmergencyStopParameters),
+        "Wait": ((), "Wait a number of seconds (run by the transaction service).", WaitParameters),
     }
-    for name, (resources, description) in tasks.items():
-        catalogue.add_task_kind(name, resources, description)
+    for name, (resources, description, parameters) in tasks.items():
+        catalogue.add_task_kind(name, resources, description, parameters)
     for event_type in (
         "PersonDetected",
         "PersonFall",

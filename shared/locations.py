@@ -7,7 +7,12 @@ starts from them.
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_LOCATIONS"]
+__all__ = ["DEFAULT_LOCATIONS", "MAP_DEPTH_CM", "MAP_WIDTH_CM"]
+
+MAP_WIDTH_CM = 1000.0
+"""Extent of the map along x: points lie in [0, width] (the twin's apartment, 10 m)."""
+MAP_DEPTH_CM = 1000.0
+"""Extent of the map along y: points lie in [0, depth] (10 m)."""
 
 DEFAULT_LOCATIONS: dict[str, dict[str, float]] = {
     "living room": {"x_cm": 250.0, "y_cm": 250.0},

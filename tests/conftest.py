@@ -72,7 +72,8 @@ async def thrift_loomo(
     async def add(robot_id: str, **kwargs: Any) -> ThriftLink:
         kwargs.setdefault("time_scale", TIME_SCALE)
         node = FakeLoomo(robot_id, locations=lambda: plane.world.locations, **kwargs)
-        link = ThriftLink(node, "127.0.0.1", plane.bridge.port, heartbeat_interval=0.05)
+        secret = plane.credentials.issue(robot_id)
+        link = ThriftLink(node, "127.0.0.1", plane.bridge.port, heartbeat_interval=0.05, secret=secret)
         await link.start()
         links.append(link)
         return link

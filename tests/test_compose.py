@@ -327,10 +327,15 @@ class Topology:
 def topology(tmp_path_factory) -> Topology:
     """The gateway and two nodes as in compose.yaml; one transaction runs, then everything stops."""
     token = "compose-test-token"
+    # As compose.yaml's robot-secrets file: the gateway reads all of it, each node its own entry.
+    secrets_file = tmp_path_factory.mktemp("secrets") / "robot-secrets.json"
+    secrets_file.write_text(json.dumps({name: f"{name}-compose-test-secret" for name in NODE_ENVIRONMENT}))
     env = {
         **{k: v for k, v in os.environ.items() if not k.startswith("TXROBOT_")},
         "TXROBOT_TOKEN": token,
         "TXROBOT_STATE_DIR": str(tmp_path_factory.mktemp("state")),
+        "TXROBOT_ROBOT_SECRETS": str(secrets_file),
+        "TXROBOT_ROBOT_SECRET_FILE": str(secrets_file),
     }
     processes: list[Process] = []
     try:

@@ -64,38 +64,67 @@ async def test_evaluation_leaves_the_real_robots_alone(plane, two_loomos):
     assert await plane.transactions.list() == []
 
 
+ON_THE_TWIN = [True, False]  # the first task ran, the bad one failed there
+BEFORE_THE_TWIN: list[bool] = []  # the task schemas refuse it on submission: nothing runs
+
+
 @pytest.mark.parametrize(
-    ("bad", "code", "message"),
+    ("bad", "code", "message", "trace"),
     [
         pytest.param(
-            task("LoomoDrive", location="garage"), FailureCode.UNKNOWN_LOCATION, "garage", id="unknown"
+            task("LoomoDrive", location="garage"),
+            FailureCode.UNKNOWN_LOCATION,
+            "garage",
+            BEFORE_THE_TWIN,
+            id="unknown",
         ),
         pytest.param(
-            task("LoomoDrive", x_cm=400, y_cm=100), FailureCode.COLLISION, "inside", id="into-a-wall"
+            task("LoomoDrive", x_cm=400, y_cm=100),
+            FailureCode.COLLISION,
+            "inside",
+            ON_THE_TWIN,
+            id="into-a-wall",
         ),
         pytest.param(
-            task("LoomoDrive", x_cm=100, y_cm=850), FailureCode.COLLISION, "inside", id="into-the-bed"
+            task("LoomoDrive", x_cm=100, y_cm=850),
+            FailureCode.COLLISION,
+            "inside",
+            ON_THE_TWIN,
+            id="into-the-bed",
         ),
-        pytest.param(task("LoomoDrive", x_cm=2000, y_cm=0), FailureCode.OUTSIDE_MAP, "outside", id="outside"),
+        pytest.param(
+            task("LoomoDrive", x_cm=2000, y_cm=0),
+            FailureCode.OUTSIDE_MAP,
+            "outside",
+            ON_THE_TWIN,
+            id="outside",
+        ),
         pytest.param(
             task("LoomoDrive", x_cm=-1000, y_cm=0, frame="local"),
             FailureCode.OUTSIDE_MAP,
             "outside",
+            ON_THE_TWIN,
             id="local",
         ),
         pytest.param(
-            task("LoomoRotateHead", pitch=0, yaw=200), FailureCode.INVALID_PARAMETER, "yaw", id="head"
+            task("LoomoRotateHead", pitch=0, yaw=200),
+            FailureCode.INVALID_PARAMETER,
+            "yaw",
+            BEFORE_THE_TWIN,
+            id="head",
         ),
-        pytest.param(task("LoomoTalk", text=""), FailureCode.INVALID_PARAMETER, "text", id="silence"),
+        pytest.param(
+            task("LoomoTalk", text=""), FailureCode.INVALID_PARAMETER, "text", BEFORE_THE_TWIN, id="silence"
+        ),
     ],
 )
-async def test_bad_plans_fail_on_the_twin_with_their_reason(plane, two_loomos, bad, code, message):
+async def test_bad_plans_fail_on_the_twin_with_their_reason(plane, two_loomos, bad, code, message, trace):
     verdict = await plane.evaluation.evaluate(tx(task("LoomoTalk", text="Here I go."), bad))
     assert not verdict.passed
     (failure,) = verdict.reasons
     assert (failure.code, failure.task_list, failure.task, failure.trigger) == (code, 0, 1, None)
     assert message in failure.message
-    assert [entry.ok for entry in verdict.trace] == [True, False]
+    assert [entry.ok for entry in verdict.trace] == trace
 
 
 async def test_an_unknown_task_kind_fails_before_the_twin(plane, two_loomos):

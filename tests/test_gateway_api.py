@@ -627,6 +627,15 @@ LANGUAGE_ROUTES = [
     ("POST", "/chat/sessions/{session_id}/pick", {"choice": 1}),
 ]
 
+#: The admin routes (tokens, robot credentials; tests/test_api_trust.py runs them); here only their 401.
+ADMIN_ROUTES = [
+    ("POST", "/admin/tokens", {"role": "viewer"}),
+    ("DELETE", "/admin/tokens/{token_id}", None),
+    ("POST", "/admin/robots/{robot}/credentials", None),
+    ("PUT", "/admin/robots/{robot}/credentials", {"secret": "s" * 32}),
+    ("DELETE", "/admin/robots/{robot}/credentials", None),
+]
+
 ROUTE_IDS = ["register", "remove", "abort", "estop", "trigger", "remove-trigger", "set-parameter", "publish"]
 BAD_CREDENTIALS = {
     "missing": {},
@@ -655,13 +664,18 @@ def test_the_auth_parametrization_covers_every_mutating_route(plane):
         ("DELETE", "/triggers/Y"): ("DELETE", "/triggers/{trigger_id}"),
         ("PUT", "/parameters/heartbeat.timeout"): ("PUT", "/parameters/{name}"),
     }
-    covered |= {(method, path) for method, path, _ in LANGUAGE_ROUTES}
+    covered |= {(method, path) for method, path, _ in [*LANGUAGE_ROUTES, *ADMIN_ROUTES]}
     assert {normalise.get(item, item) for item in covered} == routes
 
 
-@pytest.mark.parametrize(("method", "path", "body"), LANGUAGE_ROUTES, ids=[p for _, p, _ in LANGUAGE_ROUTES])
+@pytest.mark.parametrize(
+    ("method", "path", "body"),
+    [*LANGUAGE_ROUTES, *ADMIN_ROUTES],
+    ids=[p for _, p, _ in [*LANGUAGE_ROUTES, *ADMIN_ROUTES]],
+)
 async def test_a_language_route_without_the_token_is_401(plane, client, method, path, body):
     url = path.replace("{request_id}", "request-1").replace("{session_id}", "chat-1")
+    url = url.replace("{token_id}", "environment").replace("{robot}", "loomo-1")
     for headers in ({}, {"Authorization": "Bearer not-the-token"}):
         response = await refused_and_nothing_changed(plane, client, method, url, json=body, headers=headers)
         assert_error(response, 401, "Unauthorized", "token")
@@ -750,7 +764,7 @@ async def test_every_get_route_is_open(plane, client, existing, thrift_loomo):
     paths = [
         path
         for method, path in _operations(plane)
-        if method == "GET" and not path.startswith(("/llm", "/chat/"))
+        if method == "GET" and not path.startswith(("/llm", "/chat/", "/admin/"))
     ]
     assert len(paths) >= 10
     for path in paths:
@@ -813,7 +827,7 @@ async def test_a_valid_publish_is_202_and_fires_a_trigger(plane, client):
     template = {
         "priority": 3,
         "label": "fell-in-the-kitchen",
-        "task_lists": [{"tasks": [{"kind": "Wait", "parameters": {"seconds": 0.01, "room": "$event.room"}}]}],
+        "task_lists": [{"tasks": [{"kind": "Wait", "parameters": {"seconds": "$event.pause"}}]}],
     }
     trigger_body = {"event_type": "PersonFall", "filter": {"room": "kitchen"}, "transaction": template}
     registered = await client.post("/triggers", json=trigger_body, headers=AUTH)
@@ -823,15 +837,14 @@ async def test_a_valid_publish_is_202_and_fires_a_trigger(plane, client):
     watch = Watch(plane, "PersonFall")
     try:
         ignored = await client.post(
-            "/events", json={"type": "PersonFall", "payload": {"room": "hall"}}, headers=AUTH
+            "/events", json={"type": "PersonFall", "payload": {"room": "hall", "pause": 0.01}}, headers=AUTH
         )
-        response = await client.post(
-            "/events", json={"type": "PersonFall", "payload": {"room": "kitchen"}}, headers=AUTH
-        )
+        kitchen = {"room": "kitchen", "pause": 0.01}
+        response = await client.post("/events", json={"type": "PersonFall", "payload": kitchen}, headers=AUTH)
         assert ignored.status_code == response.status_code == 202, response.text
         event = response.json()
         assert event["type"] == "PersonFall" and event["source"] == "api"
-        assert event["payload"] == {"room": "kitchen"}
+        assert event["payload"] == {"room": "kitchen", "pause": 0.01}
         assert event["seq"] > ignored.json()["seq"]
         assert [e.seq for e in watch.drain()] == [ignored.json()["seq"], event["seq"]]  # on the bus already
     finally:
@@ -844,7 +857,7 @@ async def test_a_valid_publish_is_202_and_fires_a_trigger(plane, client):
 
     (tx,) = await eventually(fired_transactions)
     assert tx["priority"] == 3
-    assert tx["task_lists"][0]["tasks"][0]["parameters"] == {"seconds": 0.01, "room": "kitchen"}
+    assert tx["task_lists"][0]["tasks"][0]["parameters"] == {"seconds": 0.01}
     await eventually(lambda: _state(client, tx["id"], "finished"))
     # A once-trigger is removed after firing (the filtered-out event did not count).
     assert_error(await client.get(f"/triggers/{trigger['id']}"), 404, "UnknownTrigger", trigger["id"])

@@ -25,6 +25,17 @@ HEARTBEAT_TIMEOUT = fast_config().resource.heartbeat_timeout
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def node_secret(robot: str) -> str:
+    """The secret the node processes of this module present (configured by ``_node_secrets``)."""
+    return f"{robot}-test-secret-0123456789"
+
+
+@pytest.fixture(autouse=True)
+def _node_secrets(plane) -> None:
+    for robot in ("loomo-1", "loomo-2"):
+        plane.credentials.configure(robot, node_secret(robot))
+
+
 class NodeProcess:
     """One ``txrobot node`` subprocess."""
 
@@ -55,6 +66,8 @@ class NodeProcess:
                 str(x),
                 "--connect-timeout",
                 "10",
+                "--secret",
+                node_secret(robot),
                 stdout=asyncio.subprocess.PIPE,
                 stderr=sink,
                 cwd=ROOT,

@@ -205,4 +205,12 @@ def test_the_schema_covers_every_operation():
         ("POST", "/chat/sessions/{session_id}/messages"),
         ("POST", "/chat/sessions/{session_id}/pick"),
         ("GET", "/map"),
+        ("GET", "/whoami"),
+        ("GET", "/admin/tokens"),
+        ("POST", "/admin/tokens"),
+        ("DELETE", "/admin/tokens/{token_id}"),
+        ("GET", "/admin/robots/credentials"),
+        ("POST", "/admin/robots/{robot}/credentials"),
+        ("PUT", "/admin/robots/{robot}/credentials"),
+        ("DELETE", "/admin/robots/{robot}/credentials"),
     } == operations

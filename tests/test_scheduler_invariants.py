@@ -35,6 +35,7 @@ from txrobot.services.exceptions import InvalidTransition, StaleLease
 from txrobot.services.resource import ResourceConfig, ResourceService
 from txrobot.services.transaction import TaskDispatcher, TransactionConfig, TransactionService
 from txrobot.shared.bus import InProcessBus
+from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import ManualClock
 from txrobot.shared.models import (
     Lease,
@@ -47,6 +48,7 @@ from txrobot.shared.models import (
     Transaction,
     TransactionState,
 )
+from txrobot.shared.task_parameters import OpenParameters
 
 from _machines import AsyncMachine
 
@@ -72,6 +74,15 @@ tasks = st.builds(
 task_lists = st.lists(st.lists(tasks, min_size=1, max_size=3), min_size=1, max_size=3)
 priorities = st.integers(min_value=0, max_value=5)
 steps = st.sampled_from([0.25, 0.5, 1.0, 2.0, 3.0, 3.5])
+
+
+def scripted_catalogue() -> Catalogue:
+    """The default task table, but the robot tasks take this test's script (duration, fail) as parameters."""
+    catalogue = default_catalogue()
+    for kind in ("LoomoDrive", "LoomoTalk", "LoomoRotateHead"):
+        spec = catalogue.task_kinds[kind]
+        catalogue.add_task_kind(kind, spec.resources, spec.description, OpenParameters)
+    return catalogue
 
 
 def robot_of(rid: str) -> str:
@@ -172,6 +183,7 @@ class SchedulerMachine(AsyncMachine):
         self.tx = TransactionService(
             self.bus,
             self.svc,
+            catalogue=scripted_catalogue(),
             clock=self.clock,
             config=TransactionConfig(tick_interval=0.5),
             dispatcher=self.robots,

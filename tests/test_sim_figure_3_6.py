@@ -122,7 +122,8 @@ async def thrift_sim_loomos(plane, gateway):
     async with world:
         for robot in starts:
             node = SimLoomo(robot, world, locations=lambda: plane.world.locations)
-            link = ThriftLink(node, "127.0.0.1", plane.bridge.port, heartbeat_interval=0.05)
+            secret = plane.credentials.issue(robot)
+            link = ThriftLink(node, "127.0.0.1", plane.bridge.port, heartbeat_interval=0.05, secret=secret)
             await link.start()
             node.bind(link.publish)
             links.append(link)

@@ -15,6 +15,7 @@ from txrobot.services.exceptions import (
     UnknownTaskKind,
     UnknownTransaction,
 )
+from txrobot.shared.loomo import LoomoLimits
 from txrobot.shared.models import TransactionState
 
 from conftest import eventually
@@ -178,9 +179,10 @@ async def test_abort_cancels_the_robot_task_and_frees_every_lease(plane, add_loo
 
 
 async def test_a_failing_task_aborts_the_transaction_and_its_other_lists(plane, add_loomo):
-    link = await add_loomo("loomo-1")
+    # This head turns less than the spec's (which the submission checks), so the robot refuses pitch 50.
+    link = await add_loomo("loomo-1", limits=LoomoLimits(head_pitch_deg=(-10.0, 10.0)))
     registered = await plane.transactions.register(
-        tx([long_drive()], [task("LoomoRotateHead", pitch=500, yaw=0)])  # pitch beyond the head's limit
+        tx([long_drive()], [task("LoomoRotateHead", pitch=50, yaw=0)])  # pitch beyond this head's limit
     )
     done = await plane.transactions.wait(registered.id, timeout=3)
     assert done.state is ABORTED

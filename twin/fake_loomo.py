@@ -5,7 +5,9 @@ It stands in for a robot where the MuJoCo twin is not wanted (unit tests,
 takes time per word, waiting for a user response takes the scripted answer
 (or times out). Time runs on an injected clock, scaled by ``time_scale``.
 
-Task parameters:
+Task parameters (their schemas, checked on submission: ``LOOMO_TASKS`` in
+:mod:`txrobot.shared.loomo`; every kind also takes ``timeout_s``, which the
+transaction service reads and the robot ignores):
 
 * ``LoomoDrive``: ``{"location": NAME}`` or ``{"x_cm", "y_cm", "frame": "global" | "local"}``
 * ``LoomoRotate``: ``{"degrees"}`` (positive = counter-clockwise)

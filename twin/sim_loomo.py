@@ -30,7 +30,7 @@ from .world import SimWorld
 __all__ = ["SimLoomo"]
 
 _PROGRESS_EVERY_S = 1.0
-_HEAD_TIMEOUT_S = 5.0
+_HEAD_TIMEOUT_S = LOOMO_LIMITS.head_timeout_s
 
 
 class SimLoomo(LoomoNode):

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
+import ssl
+from pathlib import Path
 
 import httpx
 
 from txrobot.services.parameters import DEFAULT_LOCATIONS
+from txrobot.shared._thrift import client_tls_context
 from txrobot.shared.robot.thrift_link import ThriftLink
 from txrobot.twin import FakeLoomo
 
@@ -33,6 +37,8 @@ async def run_node(args: argparse.Namespace) -> int:
         listen_port=listen_port,
         advertise_host=args.advertise,
         heartbeat_interval=args.heartbeat,
+        secret=_secret(args),
+        tls=_tls(args),
     )
     await _start_with_retry(link, args.connect_timeout)
     print(
@@ -85,3 +91,30 @@ def _address(text: str) -> tuple[str, int]:
     if not host or not port.isdigit():
         raise SystemExit(f"txrobot node: expected HOST:PORT, got {text!r}")
     return host, int(port)
+
+
+def _secret(args: argparse.Namespace) -> str:
+    """The robot's secret: ``--secret``, else ``--secret-file`` (the secret, or JSON ``{robot: secret}``)."""
+    if args.secret:
+        return args.secret
+    if not args.secret_file:
+        return ""
+    try:
+        text = Path(args.secret_file).read_text().strip()
+    except OSError as exc:
+        raise SystemExit(f"txrobot node: cannot read the secret file: {exc}") from exc
+    if not text.startswith("{"):
+        return text
+    try:
+        return str(json.loads(text)[args.robot])
+    except (ValueError, KeyError) as exc:
+        raise SystemExit(f"txrobot node: {args.secret_file} has no secret for {args.robot!r}") from exc
+
+
+def _tls(args: argparse.Namespace) -> ssl.SSLContext | None:
+    if not (args.tls or args.tls_ca):
+        return None
+    try:
+        return client_tls_context(args.tls_ca)
+    except (OSError, ssl.SSLError) as exc:
+        raise SystemExit(f"txrobot node: cannot load the TLS CA {args.tls_ca}: {exc}") from exc

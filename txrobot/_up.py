@@ -12,11 +12,16 @@ import argparse
 import asyncio
 import contextlib
 import os
+import ssl
+import sys
+from pathlib import Path
 
 from txrobot._demo import describe
 from txrobot._llm_setup import backend_of, warm_up
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.services.gateway import Gateway, GatewayConfig
+from txrobot.services.robots import RobotCredentials
+from txrobot.services.robots.config import RobotPortConfig
 from txrobot.shared.robot.thrift_link import ThriftLink
 from txrobot.system import ControlPlane
 from txrobot.twin import FakeLoomo, SimConfig, SimLoomo, SimWorld
@@ -43,11 +48,22 @@ async def run_up(args: argparse.Namespace) -> int:
     config = GatewayConfig(
         host=args.host, port=args.port, robot_host=args.robot_host, robot_port=args.robot_port
     )
+    tls_cert, tls_key = getattr(args, "tls_cert", None), getattr(args, "tls_key", None)
+    if tls_cert or tls_key:
+        config.tls_certfile = Path(tls_cert) if tls_cert else None
+        config.tls_keyfile = Path(tls_key) if tls_key else None
     backend = backend_of(args)
-    async with ControlPlane() as plane:
+    robot_port = RobotPortConfig()
+    credentials = RobotCredentials.from_environment(config.state_dir)
+    async with ControlPlane(credentials=credentials) as plane:
         if backend is not None:
             plane.add_llm(backend)
-        bridge = await plane.serve_robots(config.robot_host, config.robot_port)
+        bridge = await plane.serve_robots(
+            config.robot_host,
+            config.robot_port,
+            tls=robot_port.server_tls(),
+            authenticate=robot_port.authenticate,
+        )
         async with Gateway(plane, config) as gateway:
             await _serve(plane, gateway, bridge.port, args)
     print("txrobot up: stopped cleanly", flush=True)
@@ -112,12 +128,23 @@ async def _start_robots(
             node = FakeLoomo(
                 robot, x_cm=x, y_cm=y, locations=lambda: plane.world.locations, time_scale=args.time_scale
             )
-        link = ThriftLink(node, "127.0.0.1", robot_port)
+        secret = plane.credentials.issue(robot, persist=False)  # this process only: never written out
+        link = ThriftLink(node, "127.0.0.1", robot_port, secret=secret, tls=_loopback_tls(plane))
         await link.start()
         if isinstance(node, SimLoomo):
             node.bind(link.publish)
         links.append(link)
     return links
+
+
+def _loopback_tls(plane: ControlPlane) -> ssl.SSLContext | None:
+    """TLS for the in-process Loomos when the robot port speaks it: same process, loopback, so unverified."""
+    if plane.bridge is None or not plane.bridge.tls:
+        return None
+    context = ssl.create_default_context()
+    context.check_hostname = False
+    context.verify_mode = ssl.CERT_NONE
+    return context
 
 
 async def _publish_poses(links: list[ThriftLink]) -> None:
@@ -133,11 +160,22 @@ def _banner(gateway: Gateway, robot_port: int, robots: list[str]) -> None:
     where = " (all interfaces)" if gateway.config.host in ("0.0.0.0", "::") else ""
     print(f"txrobot up: API at {gateway.url}{where} (docs at {gateway.url}/docs)", flush=True)
     print(f"txrobot up: robot nodes connect over Thrift to {gateway.config.robot_host}:{robot_port}")
-    if gateway.token_generated:
-        print(f"txrobot up: generated API token (shown once): {gateway.token}")
-    else:
-        print(f"txrobot up: API token from TXROBOT_TOKEN or {gateway.config.state_dir / 'token'}")
+    for line in login_lines(gateway, interactive=sys.stdout.isatty()):
+        print(f"txrobot up: {line}")
     print(f"txrobot up: simulated robots: {', '.join(robots) or 'none'}; Ctrl-C stops everything", flush=True)
+
+
+def login_lines(gateway: Gateway, *, interactive: bool) -> list[str]:
+    """How to log in: the link with the admin token in its fragment (it never reaches a server log),
+    on the first start (the generated token) or at a terminal; otherwise where the token is kept."""
+    link = gateway.login_url()
+    if link is None:
+        return ["API tokens from TXROBOT_TOKENS; open the page and enter one"]
+    if gateway.token_generated:
+        return [f"generated API token (shown once): {gateway.token}", f"open {link} to log in (admin)"]
+    if interactive:
+        return [f"open {link} to log in (admin)"]
+    return [f"API token from TXROBOT_TOKEN or {gateway.config.state_dir / 'token'}"]
 
 
 async def _wait(duration: float | None) -> None:

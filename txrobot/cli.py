@@ -46,6 +46,14 @@ def _parser() -> argparse.ArgumentParser:
     up.add_argument(
         "--robot-port", type=int, default=int(_env("TXROBOT_ROBOT_PORT", "9090")), help="Thrift port"
     )
+    up.add_argument(
+        "--tls-cert",
+        default=os.environ.get("TXROBOT_TLS_CERT"),
+        help="serve the API over HTTPS with this PEM certificate (TXROBOT_TLS_CERT; needs --tls-key)",
+    )
+    up.add_argument(
+        "--tls-key", default=os.environ.get("TXROBOT_TLS_KEY"), help="its PEM key (TXROBOT_TLS_KEY)"
+    )
     add_llm_arguments(up)
     node = commands.add_parser("node", help="run one simulated Loomo robot node (Thrift)")
     node.add_argument("--robot", default=_env("TXROBOT_ROBOT", "loomo-1"), help="robot id")
@@ -67,6 +75,27 @@ def _parser() -> argparse.ArgumentParser:
     node.add_argument("--heartbeat", type=_positive_float, default=0.5, help="seconds between heartbeats")
     node.add_argument(
         "--connect-timeout", type=_positive_float, default=30.0, help="give up registering after"
+    )
+    node.add_argument(
+        "--secret",
+        default=os.environ.get("TXROBOT_ROBOT_SECRET"),
+        help="the robot's secret (TXROBOT_ROBOT_SECRET)",
+    )
+    node.add_argument(
+        "--secret-file",
+        default=os.environ.get("TXROBOT_ROBOT_SECRET_FILE"),
+        help="file with the secret, or a JSON {robot: secret} (TXROBOT_ROBOT_SECRET_FILE)",
+    )
+    node.add_argument(
+        "--tls",
+        action="store_true",
+        default=_env("TXROBOT_ROBOT_TLS", "") not in ("", "0", "off"),
+        help="connect to the gateway over TLS (TXROBOT_ROBOT_TLS=1)",
+    )
+    node.add_argument(
+        "--tls-ca",
+        default=os.environ.get("TXROBOT_ROBOT_TLS_CA"),
+        help="CA (or self-signed certificate) to trust for TLS; implies --tls (TXROBOT_ROBOT_TLS_CA)",
     )
     demo = commands.add_parser("demo", help="run the thesis' figure 3.6 scenario and report")
     demo.add_argument("--time-scale", type=_positive_float, default=0.02, help="simulated task time factor")

@@ -13,6 +13,8 @@ here over HTTP and builds nothing itself.
 
 from __future__ import annotations
 
+import ipaddress
+import ssl
 from dataclasses import dataclass, field
 
 from txrobot.llm.backends import Backend
@@ -21,7 +23,7 @@ from txrobot.services.evaluation import EvaluationService, PathLengthDistance
 from txrobot.services.llm import LLMService, LLMServiceConfig
 from txrobot.services.parameters import DEFAULT_LOCATIONS, ParameterService, default_parameters
 from txrobot.services.resource import ResourceConfig, ResourceService
-from txrobot.services.robots import RobotBridge
+from txrobot.services.robots import RobotBridge, RobotCredentials
 from txrobot.services.transaction import (
     AttributeWeight,
     StraightLineDistance,
@@ -63,6 +65,7 @@ class ControlPlane:
         clock: Clock | None = None,
         bus: Bus | None = None,
         catalogue: Catalogue | None = None,
+        credentials: RobotCredentials | None = None,
     ) -> None:
         self.config = config or ControlPlaneConfig()
         self.clock = clock or MonotonicClock()
@@ -83,6 +86,8 @@ class ControlPlane:
             clock=self.clock,
             config=self.config.transaction,
             weights={distance.name: distance},
+            locations=lambda: self.world.locations,
+            positions=self.world.position,
         )
         self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
         self.evaluation: EvaluationService | None = (
@@ -103,6 +108,8 @@ class ControlPlane:
         """The chat sessions on top of :attr:`llm`."""
         self.bridge: RobotBridge | None = None
         """The Thrift robot port, once :meth:`serve_robots` opened it."""
+        self.credentials = credentials if credentials is not None else RobotCredentials.from_environment()
+        """The robots' secrets the robot port checks (default: memory, plus ``TXROBOT_ROBOT_SECRETS``)."""
 
     async def start(self) -> None:
         """Start every service."""
@@ -130,9 +137,22 @@ class ControlPlane:
         return self.llm
 
     async def serve_robots(
-        self, host: str = "127.0.0.1", port: int = 0, *, node_timeout: float = 5.0
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        node_timeout: float = 5.0,
+        tls: ssl.SSLContext | None = None,
+        authenticate: bool = True,
     ) -> RobotBridge:
-        """Open the Thrift robot port on ``host:port`` (0: any free port); returns the bridge."""
+        """Open the Thrift robot port on ``host:port`` (0: any free port); returns the bridge.
+
+        Robots authenticate with their secrets in :attr:`credentials`;
+        ``authenticate=False`` (any secret accepted) is refused unless ``host``
+        is a loopback address. ``tls``: the server's TLS context.
+        """
+        if not authenticate and not _is_loopback(host):
+            raise ValueError(f"robot authentication may be turned off only on loopback, not on {host!r}")
         if self.bridge is None:
             bridge = RobotBridge(
                 self.bus,
@@ -141,6 +161,10 @@ class ControlPlane:
                 port=port,
                 catalogue=self.catalogue,
                 node_timeout=node_timeout,
+                credentials=self.credentials,
+                authenticate=authenticate,
+                tls=tls,
+                clock=self.clock,
             )
             await bridge.start()
             self.bridge = bridge
@@ -182,3 +206,12 @@ class ControlPlane:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False

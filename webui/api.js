@@ -19,6 +19,18 @@ export function setToken(value) {
   else sessionStorage.removeItem(TOKEN_KEY);
 }
 
+// A login link (`txrobot up` prints http://HOST:PORT/#token=...): the token travels in the fragment,
+// which the browser never sends, so no server log sees it. Keep it like a typed one and drop it from
+// the address bar and the history.
+export function takeTokenFromFragment() {
+  const fragment = new URLSearchParams(location.hash.slice(1));
+  const value = fragment.get("token");
+  if (value === null) return false;
+  setToken(value.trim());
+  history.replaceState(history.state, "", location.pathname + location.search);
+  return true;
+}
+
 export async function api(method, path, body) {
   const headers = { Authorization: `Bearer ${token()}` };
   if (body !== undefined) headers["Content-Type"] = "application/json";

@@ -16,6 +16,7 @@ export class Chat {
     Object.assign(this, { root, transcript, form, input, button, pending, onVerdict, onRender, onError });
     this.session = null;
     this.shown = 0;
+    this.readOnly = false; // a viewer token: watch only (the server refuses sending and picking with 403)
     form.addEventListener("submit", (event) => {
       event.preventDefault();
       const text = input.value.trim();
@@ -35,6 +36,14 @@ export class Chat {
     const session = await api("POST", "/chat/sessions");
     sessionStorage.setItem(SESSION_KEY, session.id);
     this.show(session);
+  }
+
+  // Watch only: the transcript and the choices stay visible, the controls say why they are off.
+  setReadOnly(readOnly, why) {
+    this.readOnly = readOnly;
+    this.root.dataset.readonly = readOnly ? "true" : "false";
+    this.input.title = this.button.title = readOnly ? why : "";
+    if (this.session) this.show(this.session);
   }
 
   async send(text) { return this.call("messages", { text }, text); }
@@ -79,12 +88,12 @@ export class Chat {
     }
     // Only the choices on offer can be picked; older lists stay readable.
     for (const button of this.transcript.querySelectorAll("button.choice")) {
-      button.disabled = !(session.state === "choosing" && button.dataset.request === session.request);
+      button.disabled = this.readOnly || !(session.state === "choosing" && button.dataset.request === session.request);
     }
     this.root.dataset.state = session.state;
     this.pending.hidden = true;
-    this.input.disabled = this.button.disabled = false;
-    this.input.placeholder = PLACEHOLDER[session.state] || "";
+    this.input.disabled = this.button.disabled = this.readOnly;
+    this.input.placeholder = this.readOnly ? "Watch only: a viewer token cannot send" : PLACEHOLDER[session.state] || "";
     this.transcript.lastElementChild?.scrollIntoView({ block: "end" });
     this.onRender();
   }

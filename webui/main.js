@@ -1,5 +1,6 @@
-// Wires the page: token entry, chat, map, activity panel, emergency stop, event stream.
-import { api, ApiError, setToken, token } from "./api.js";
+// Wires the page: token entry (or a login link), the token's role, chat, map, activity panel,
+// emergency stop, event stream.
+import { api, ApiError, setToken, takeTokenFromFragment, token } from "./api.js";
 import { Activity } from "./activity.js";
 import { Chat } from "./chat.js";
 import { EventStream } from "./events.js";
@@ -45,15 +46,32 @@ async function loadWorld() {
   activity.loadTriggers(triggers);
 }
 
+const WATCH_ONLY = "Watch only: this token is a viewer; sending, picking and the emergency stop need an operator token";
+
+// What the token may do (GET /whoami): a viewer watches, an operator (or admin) acts.
+async function applyRole() {
+  const who = await api("GET", "/whoami");
+  if (!who.role) throw new ApiError(401, { error: { message: "token refused", type: "Unauthorized" } });
+  const viewer = who.role === "viewer";
+  document.body.dataset.role = who.role;
+  $("role").textContent = who.role;
+  $("role").hidden = false;
+  $("watch-only").hidden = !viewer;
+  $("estop").disabled = viewer;
+  $("estop").title = viewer ? WATCH_ONLY : "";
+  chat.setReadOnly(viewer, WATCH_ONLY);
+}
+
 async function connect() {
   $("token-form").hidden = Boolean(token());
   if (!token()) { $("token-input").focus(); return; }
   try {
+    await applyRole();
     stream.connect();
     await loadWorld();
     await chat.start();
     notify("");
-    $("message").focus();
+    if (!chat.readOnly) $("message").focus();
   } catch (error) {
     if (error instanceof ApiError && error.status === 401) {
       setToken("");
@@ -84,4 +102,5 @@ $("estop").addEventListener("click", async () => {
   }
 });
 
+takeTokenFromFragment();
 connect();

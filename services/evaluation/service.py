@@ -130,11 +130,11 @@ class EvaluationService:
         self, data: TransactionInput, robots: dict[str, Robot], *, trigger: int | None
     ) -> _Result:
         try:
-            tx = self._transactions.check(data).value
+            tx = self._transactions.check(data, template=trigger is not None).value
         except UnknownTaskKind as exc:
             return _Result.failed(FailureCode.UNKNOWN_TASK, exc.message, trigger)
         except InvalidArgument as exc:
-            return _Result.failed(FailureCode.INVALID_PARAMETER, exc.message, trigger)
+            return _Result.refused(exc, trigger)
         if any(task.kind == EMERGENCY_STOP for tl in tx.task_lists for task in tl.tasks):
             return _Result()  # stopping every base is always possible
         sharing = self._catalogue.resource_kinds
@@ -179,5 +179,12 @@ class _Result:
     assignment: dict[str, str | None] = field(default_factory=dict)
 
     @classmethod
-    def failed(cls, code: FailureCode, message: str, trigger: int | None) -> _Result:
-        return cls(([Failure(code=code, message=message, trigger=trigger)], [], 0.0))
+    def failed(cls, code: FailureCode, message: str, trigger: int | None, **where: int | None) -> _Result:
+        return cls(([Failure(code=code, message=message, trigger=trigger, **where)], [], 0.0))
+
+    @classmethod
+    def refused(cls, exc: InvalidArgument, trigger: int | None) -> _Result:
+        """A transaction the transaction service refused; a task's parameters name their task."""
+        code = FailureCode.UNKNOWN_LOCATION if "location" in exc.context else FailureCode.INVALID_PARAMETER
+        where = {"task_list": exc.context.get("task_list"), "task": exc.context.get("task")}
+        return cls.failed(code, exc.message, trigger, **where)

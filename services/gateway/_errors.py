@@ -32,9 +32,11 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorBody, "description": text}
     for status, text in (
         (401, "Missing or wrong bearer token"),
+        (403, "The token's role may not make this call (the message names the role needed)"),
         (404, "No such object"),
         (409, "Not allowed in the current state"),
         (413, "Body too large"),
+        (415, "The body is not JSON (application/json)"),
         (422, "Invalid request"),
         (429, "Over the request rate or concurrency limit"),
         (503, "A dependency (e.g. the language model) is unavailable"),
@@ -90,7 +92,14 @@ async def _validation_error(request: Request, exc: RequestValidationError) -> JS
 async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
     if exc.status_code == 400:  # an unparsable body (e.g. not UTF-8): the same family as bad JSON
         return error_response(422, "ValidationError", f"body: {exc.detail}", "body")
-    kind = {401: "Unauthorized", 404: "NotFound", 405: "MethodNotAllowed", 413: "BodyTooLarge"}.get(
+    kind = {
+        401: "Unauthorized",
+        403: "Forbidden",
+        404: "NotFound",
+        405: "MethodNotAllowed",
+        413: "BodyTooLarge",
+        415: "UnsupportedMediaType",
+    }.get(
         exc.status_code, "HTTPError"
     )
     response = error_response(exc.status_code, kind, str(exc.detail))

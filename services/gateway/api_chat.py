@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request, Response
+from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from txrobot.services.chat import ChatService, ChatSessionView, ChatState
 from txrobot.services.exceptions import Unavailable
 
-from ._deps import plane_of, require_token
+from ._deps import plane_of, rate_key
 from ._errors import ERROR_RESPONSES
 
 __all__ = ["ChatInput", "ChatPick", "router"]
 
-router = APIRouter(tags=["chat"], responses=ERROR_RESPONSES, dependencies=[Depends(require_token)])
+router = APIRouter(tags=["chat"], responses=ERROR_RESPONSES)
 
 
 class ChatInput(BaseModel):
@@ -79,4 +79,4 @@ async def close_session(request: Request, session_id: str) -> Response:
 def _take_rate(request: Request) -> None:
     limit = getattr(request.app.state, "llm_rate", None)
     if limit is not None:
-        limit.take(request.headers.get("authorization", ""))
+        limit.take(rate_key(request))

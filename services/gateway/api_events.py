@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Request
 
 from txrobot.services.exceptions import InvalidArgument, UnknownEventType
 from txrobot.shared.catalogue import Catalogue
 from txrobot.shared.models import Event
 
-from ._deps import plane_of, require_token
+from ._deps import plane_of
 from ._errors import ERROR_RESPONSES
 from .schemas import EventRequest
 
@@ -35,7 +35,7 @@ def check_publishable(catalogue: Catalogue, event_type: str, payload: Any, max_b
         raise InvalidArgument(f"payload over {max_bytes} bytes", field="payload")
 
 
-@router.post("/events", response_model=Event, status_code=202, dependencies=[Depends(require_token)])
+@router.post("/events", response_model=Event, status_code=202)
 async def publish_event(request: Request, body: EventRequest) -> Event:
     """Publish an event (e.g. PersonFall) on the bus; triggers react to it."""
     plane = plane_of(request)

@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from txrobot.llm import PROMPTS, ChoiceSettings
 from txrobot.services.exceptions import InvalidArgument, Unavailable
 from txrobot.services.llm import Execution, LLMService, RequestRecord, RequestState
 
-from ._deps import plane_of, require_token
+from ._deps import plane_of, rate_key
 from ._errors import ERROR_RESPONSES
 
 __all__ = ["ChooseRequest", "LLMStatus", "UserRequest", "router"]
 
 router = APIRouter(tags=["language"], responses=ERROR_RESPONSES)
-_AUTH = [Depends(require_token)]
 
 
 class UserRequest(BaseModel):
@@ -61,7 +60,6 @@ def llm_of(request: Request) -> LLMService:
     "/llm/requests",
     response_model=RequestRecord,
     status_code=201,
-    dependencies=_AUTH,
     responses={202: {"model": RequestRecord, "description": "Accepted (wait=false): generating"}},
 )
 async def submit_request(
@@ -74,7 +72,7 @@ async def submit_request(
     service = llm_of(request)
     limit = getattr(request.app.state, "llm_rate", None)
     if limit is not None:
-        limit.take(request.headers.get("authorization", ""))
+        limit.take(rate_key(request))
     record = await service.submit(body.text, settings=_settings(service, body))
     if not wait:
         response.status_code = 202
@@ -100,7 +98,7 @@ async def get_request(
     return record
 
 
-@router.post("/llm/requests/{request_id}/choose", response_model=Execution, dependencies=_AUTH)
+@router.post("/llm/requests/{request_id}/choose", response_model=Execution)
 async def choose(request: Request, request_id: str, body: ChooseRequest) -> Execution:
     """Run the chosen answer on the twin; if it passes there, register it with the control plane."""
     return await llm_of(request).choose(request_id, body.choice)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Request
 
-from ._deps import plane_of, require_token
+from ._deps import plane_of
 from ._errors import ERROR_RESPONSES
 from .schemas import ParameterValue
 
@@ -29,7 +29,7 @@ async def get_parameter(request: Request, name: str) -> ParameterValue:
     return ParameterValue(name=name, value=values[name])
 
 
-@router.put("/parameters/{name}", response_model=ParameterValue, dependencies=[Depends(require_token)])
+@router.put("/parameters/{name}", response_model=ParameterValue)
 async def set_parameter(request: Request, name: str, body: ParameterValue) -> ParameterValue:
     """Validate and set a parameter; ``parameter.changed`` is published."""
     parameters = plane_of(request).parameters

@@ -30,12 +30,20 @@ async def _robot(request: Request, robot: str) -> Robot:
     plane = plane_of(request)
     resources = await plane.resources.list_resources(robot)
     online = all(r.state is ResourceState.ONLINE for r in resources)
-    return Robot(id=robot, online=online, resources=resources, pose=plane.world.poses.get(robot))
+    unreachable = plane.resources.unreachable(robot)
+    return Robot(
+        id=robot,
+        online=online,
+        resources=resources,
+        pose=plane.world.poses.get(robot),
+        reachable=unreachable is None,
+        reason=unreachable or "",
+    )
 
 
 @router.get("/robots", response_model=list[Robot], summary="List robots")
 async def list_robots(request: Request) -> list[Robot]:
-    """Every registered robot with its resources, state and last pose."""
+    """Every registered robot with its resources, state, reachability (with a reason) and last pose."""
     return [await _robot(request, robot) for robot in await plane_of(request).resources.robots()]
 
 

@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Request
 
 from txrobot.shared.models import Trigger
 
-from ._deps import plane_of, require_token
+from ._deps import plane_of
 from ._errors import ERROR_RESPONSES
 from .schemas import TriggerRequest
 
 __all__ = ["router"]
 
 router = APIRouter(tags=["triggers"], responses=ERROR_RESPONSES)
-_AUTH = [Depends(require_token)]
 
 
-@router.post("/triggers", response_model=Trigger, status_code=201, dependencies=_AUTH)
+@router.post("/triggers", response_model=Trigger, status_code=201)
 async def register_trigger(request: Request, body: TriggerRequest) -> Trigger:
     """Register a trigger: on a matching event it registers its transaction."""
     return await plane_of(request).triggers.register(body.model_dump())
@@ -34,7 +33,7 @@ async def get_trigger(request: Request, trigger_id: str) -> Trigger:
     return await plane_of(request).triggers.get(trigger_id)
 
 
-@router.delete("/triggers/{trigger_id}", response_model=Trigger, dependencies=_AUTH)
+@router.delete("/triggers/{trigger_id}", response_model=Trigger)
 async def remove_trigger(request: Request, trigger_id: str) -> Trigger:
     """Remove a trigger."""
     return await plane_of(request).triggers.remove(trigger_id)

@@ -15,6 +15,7 @@ from txrobot import __version__
 from txrobot.webui import WEBUI_DIR
 
 from . import (
+    api_admin,
     api_chat,
     api_events,
     api_llm,
@@ -24,9 +25,10 @@ from . import (
     api_transactions,
     api_triggers,
 )
+from ._auth import TokenStore
 from ._deps import plane_of
 from ._errors import install_error_handlers
-from ._limits import BodyLimit, TokenGate
+from ._limits import BodyGuard, TokenGate
 from ._rate import RateLimit
 from .config import GatewayConfig
 from .schemas import Health
@@ -38,14 +40,20 @@ if TYPE_CHECKING:
 __all__ = ["create_app"]
 
 _DESCRIPTION = """
-REST API of the txrobot control plane. Reads are open; every mutating call
-and the event websocket (`/ws`) need `Authorization: Bearer TOKEN`.
+REST API of the txrobot control plane. Tokens have roles: `viewer` (reads,
+the event websocket `/ws`), `operator` (transactions, triggers, events, the
+emergency stop, plain-language requests, the chat), `admin` (parameters,
+tokens, robot credentials; everything). Send `Authorization: Bearer TOKEN`;
+reads are open unless the gateway runs with `TXROBOT_OPEN_READS=0`. A missing
+or wrong token is a 401, a role too low a 403 naming the role needed.
 Errors are JSON `{"error": {"type", "message", "field", "details"}}`.
 """
 
 
-def create_app(plane: ControlPlane, token: str, config: GatewayConfig | None = None) -> FastAPI:
-    """An app serving ``plane``'s services; ``token`` guards mutating calls and the websocket.
+def create_app(plane: ControlPlane, token: str | TokenStore, config: GatewayConfig | None = None) -> FastAPI:
+    """An app serving ``plane``'s services to the tokens of ``token`` (a store, or one admin token).
+
+    Which role each route needs is the table in ``_roles.py``, applied by :class:`TokenGate`.
 
     The app builds no service: the language model, the chat and the robot port are the plane's
     (``plane.llm``, ``plane.chat``, ``plane.bridge``), each absent when the plane has none.
@@ -53,15 +61,18 @@ def create_app(plane: ControlPlane, token: str, config: GatewayConfig | None = N
     config = config or GatewayConfig()
     app = FastAPI(title="txrobot", version=__version__, description=_DESCRIPTION)
     app.state.plane = plane
-    app.state.token = token
+    store = TokenStore.single(token) if isinstance(token, str) else token
+    app.state.tokens = store
     app.state.config = config
     app.state.llm_rate = RateLimit(config.llm_requests_per_minute, config.llm_burst)
     install_error_handlers(app)
-    app.add_middleware(BodyLimit, max_bytes=config.max_body_bytes)
-    app.add_middleware(TokenGate, token=token)  # added last, so it runs first
+    app.add_middleware(BodyGuard, max_bytes=config.max_body_bytes)
+    # added last, so it runs first: no body is read for a caller without the role
+    app.add_middleware(TokenGate, store=store, open_reads=config.open_reads)
     routers = (api_resources, api_transactions, api_triggers, api_parameters, api_events, api_llm)
-    for module in (*routers, api_chat, api_map):
+    for module in (*routers, api_chat, api_map, api_admin):
         app.include_router(module.router)
+    app.include_router(api_admin.whoami_router)
     app.add_api_websocket_route("/ws", events_socket)
     _serve_webui(app)
 

@@ -13,6 +13,16 @@ def _env(name: str, default: str) -> str:
     return os.environ.get(name, default)
 
 
+def _path(name: str) -> Path | None:
+    value = os.environ.get(name)
+    return Path(value) if value else None
+
+
+def _flag(name: str, default: bool) -> bool:
+    value = os.environ.get(name, "").strip().lower()
+    return default if not value else value not in ("0", "false", "no", "off")
+
+
 @dataclass
 class GatewayConfig:
     """Where the gateway listens and what it accepts. Environment variables override the defaults."""
@@ -26,9 +36,17 @@ class GatewayConfig:
     robot_port: int = field(default_factory=lambda: int(_env("TXROBOT_ROBOT_PORT", "9090")))
     """Thrift RobotGateway port; 0 picks a free one (TXROBOT_ROBOT_PORT)."""
     token: str | None = field(default_factory=lambda: os.environ.get("TXROBOT_TOKEN") or None)
-    """Bearer token for mutating calls and the websocket (TXROBOT_TOKEN); generated if unset."""
+    """An admin bearer token (TXROBOT_TOKEN); with neither it nor ``tokens_file``, one is generated."""
+    tokens_file: Path | None = field(default_factory=lambda: _path("TXROBOT_TOKENS"))
+    """A JSON or TOML file of tokens with roles (TXROBOT_TOKENS; docs/api.md, "Roles")."""
+    open_reads: bool = field(default_factory=lambda: _flag("TXROBOT_OPEN_READS", True))
+    """Reads need no token (TXROBOT_OPEN_READS, default on); off: they need a viewer token."""
     state_dir: Path = field(default_factory=lambda: Path(_env("TXROBOT_STATE_DIR", ".state")))
-    """Where a generated token is kept (TXROBOT_STATE_DIR)."""
+    """Where a generated token and API-created tokens (as hashes) are kept (TXROBOT_STATE_DIR)."""
+    tls_certfile: Path | None = field(default_factory=lambda: _path("TXROBOT_TLS_CERT"))
+    """PEM certificate (chain) for HTTPS and wss (TXROBOT_TLS_CERT); off unless set with the key."""
+    tls_keyfile: Path | None = field(default_factory=lambda: _path("TXROBOT_TLS_KEY"))
+    """PEM private key of ``tls_certfile`` (TXROBOT_TLS_KEY)."""
     max_body_bytes: int = 1 << 20
     """Largest accepted request body."""
     max_event_payload_bytes: int = 64 << 10

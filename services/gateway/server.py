@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import uvicorn
 
-from ._auth import resolve_token
+from ._auth import load_tokens
 from .app import create_app
 from .config import GatewayConfig
 
@@ -27,19 +27,33 @@ class Gateway:
     def __init__(self, plane: ControlPlane, config: GatewayConfig | None = None) -> None:
         self.plane = plane
         self.config = config or GatewayConfig()
-        self.token, self.token_generated = resolve_token(self.config.token, self.config.state_dir)
+        self.tokens, self.token, self.token_generated = load_tokens(
+            self.config.token, self.config.tokens_file, self.config.state_dir
+        )
+        """Every valid token; :attr:`token` is the admin token of TXROBOT_TOKEN or the generated one
+        (None when only a tokens file is configured), :attr:`token_generated` whether it is new."""
         self._server: uvicorn.Server | None = None
         self._serving: asyncio.Task[None] | None = None
         self.port = self.config.port
 
     @property
+    def tls(self) -> bool:
+        """Whether the gateway serves HTTPS (and wss)."""
+        return self.config.tls_certfile is not None
+
+    @property
     def url(self) -> str:
         """Base URL of the HTTP API."""
-        return f"http://{self.config.host}:{self.port}"
+        return f"{'https' if self.tls else 'http'}://{self.config.host}:{self.port}"
+
+    def login_url(self) -> str | None:
+        """The page's address that logs a browser in with the admin token (in the fragment, which
+        never reaches the server), or None without one."""
+        return f"{self.url}/#token={self.token}" if self.token else None
 
     async def start(self) -> None:
         """Start the HTTP server; returns once it listens."""
-        app = create_app(self.plane, self.token, self.config)
+        app = create_app(self.plane, self.tokens, self.config)
         uv_config = uvicorn.Config(
             app,
             host=self.config.host,
@@ -50,6 +64,7 @@ class Gateway:
             ws_ping_interval=20.0,
             # Open websockets would otherwise hold a shutdown (Ctrl-C) for as long as they stay open.
             timeout_graceful_shutdown=2,
+            **self._tls_options(),
         )
         self._server = uvicorn.Server(uv_config)
         self._server.install_signal_handlers = lambda: None  # the caller owns the signals
@@ -60,6 +75,14 @@ class Gateway:
                 raise RuntimeError("the HTTP server stopped before it started")
             await asyncio.sleep(0.01)
         self.port = self._server.servers[0].sockets[0].getsockname()[1]
+
+    def _tls_options(self) -> dict[str, str]:
+        cert, key = self.config.tls_certfile, self.config.tls_keyfile
+        if cert is None and key is None:
+            return {}
+        if cert is None or key is None:
+            raise ValueError("TLS needs both a certificate and its key (TXROBOT_TLS_CERT, TXROBOT_TLS_KEY)")
+        return {"ssl_certfile": str(cert), "ssl_keyfile": str(key)}
 
     async def stop(self) -> None:
         """Stop serving (idempotent)."""

@@ -1,7 +1,8 @@
 """The event websocket at ``/ws``.
 
-Authenticate with ``Authorization: Bearer TOKEN`` or ``?token=TOKEN``;
-``?topics=a.*,b`` subscribes at once. Messages are JSON objects with an ``op``:
+Authenticate with ``Authorization: Bearer TOKEN`` or ``?token=TOKEN`` (a viewer token at least;
+publishing needs an operator token; see ``_roles.py``); ``?topics=a.*,b`` subscribes at once.
+Messages are JSON objects with an ``op``:
 
 client → server
     ``{"op": "subscribe", "topics": [...]}``, ``{"op": "unsubscribe", "topics": [...]}``
@@ -10,7 +11,8 @@ client → server
     ``{"op": "ping"}`` (answered ``{"op": "pong"}``).
 server → client
     ``{"op": "event", "event": {type, payload, source, seq, timestamp}}`` in publication order;
-    ``{"op": "error", "message": ...}`` for a bad message (the connection stays open).
+    ``{"op": "error", "message": ...}`` for a bad message (the connection stays open): not strict
+    JSON (nested over 64 levels, a lone surrogate), an unknown op, a publish without the role...
 
 Slow clients: each connection has one bounded queue (``ws_queue_size``
 events). A client that falls that far behind is disconnected with close code
@@ -30,7 +32,10 @@ from fastapi import WebSocket, WebSocketDisconnect
 from txrobot.services.exceptions import ServiceError
 from txrobot.shared.bus import BusError, Overflow, Subscription, SubscriptionClosed, SubscriptionOverflow
 
-from ._auth import token_matches
+from ._auth import Principal, Role
+from ._json import strict_loads
+from ._limits import Refused, authorize
+from ._roles import ROUTE_ROLES, WS_PUBLISH
 from .api_events import check_publishable
 
 __all__ = ["events_socket"]
@@ -44,11 +49,14 @@ async def events_socket(websocket: WebSocket) -> None:
     """Serve one websocket connection."""
     app = websocket.app
     offered = websocket.headers.get("authorization") or websocket.query_params.get("token")
-    if not token_matches(offered, app.state.token):
-        await websocket.close(code=1008, reason="a valid bearer token is required")
+    try:
+        principal = authorize(app.state.tokens, offered, ROUTE_ROLES[("WS", "/ws")], open_reads=False)
+    except Refused as refused:
+        await websocket.close(code=1008, reason=refused.message)
         return
+    assert principal is not None  # the websocket is never open without a token
     await websocket.accept()
-    connection = _Connection(websocket)
+    connection = _Connection(websocket, principal)
     try:
         initial = [t for t in websocket.query_params.get("topics", "").split(",") if t]
         if initial:
@@ -62,9 +70,10 @@ async def events_socket(websocket: WebSocket) -> None:
 
 
 class _Connection:
-    def __init__(self, websocket: WebSocket) -> None:
+    def __init__(self, websocket: WebSocket, principal: Principal) -> None:
         self.ws = websocket
         self.app = websocket.app
+        self.principal = principal
         config = self.app.state.config
         self.topics: list[str] = []
         self.sub: Subscription = self.app.state.plane.bus.subscribe(
@@ -104,6 +113,9 @@ class _Connection:
     async def _send_events(self) -> None:
         try:
             async for event in self.sub:
+                if not self.app.state.tokens.valid(self.principal.id):
+                    await self.ws.close(code=1008, reason="the token was revoked")
+                    return
                 await self.ws.send_text(_event_json(event))
         except SubscriptionOverflow:
             # A client that reads nothing cannot take the close frame either: don't wait for it.
@@ -121,8 +133,8 @@ class _Connection:
             try:
                 if message.get("text") is None:
                     raise ValueError("messages must be text frames holding JSON")
-                await self._handle(json.loads(message["text"]))
-            except (ValueError, TypeError, KeyError, ServiceError, BusError) as exc:
+                await self._handle(strict_loads(message["text"]))
+            except (ValueError, TypeError, KeyError, PermissionError, ServiceError, BusError) as exc:
                 await self.ws.send_json({"op": "error", "message": str(exc)})
 
     async def _handle(self, message: Any) -> None:
@@ -140,6 +152,11 @@ class _Connection:
 
     async def _publish(self, message: dict[str, Any]) -> None:
         plane, config = self.app.state.plane, self.app.state.config
+        need = ROUTE_ROLES[WS_PUBLISH]
+        if isinstance(need, Role) and not self.principal.role.allows(need):
+            raise PermissionError(
+                f"publish needs the {need.value} role (this token is a {self.principal.role.value})"
+            )
         event_type, payload = message.get("type"), message.get("payload", {})
         if not isinstance(event_type, str):
             raise ValueError("publish needs a 'type' string")

@@ -7,6 +7,7 @@ from enum import StrEnum
 from pydantic import BaseModel, Field
 
 from txrobot.llm.choices import Choice, ChoiceSet, Rejected
+from txrobot.shared.timestamps import Timestamp
 from txrobot.shared.verdict import Verdict
 
 from .exceptions import InvalidTransition
@@ -52,7 +53,8 @@ class RequestRecord(BaseModel):
     id: str
     text: str
     state: RequestState = RequestState.GENERATING
-    created_at: float
+    created_at: Timestamp
+    """When it was received (wall clock; RFC 3339 in JSON)."""
     message: str = ""
     choices: list[Choice] = Field(default_factory=list)
     rejected: list[Rejected] = Field(default_factory=list)

@@ -20,6 +20,7 @@ from txrobot.llm.choices import ChoiceSet, ChoiceSettings, generate_choices
 from txrobot.services.exceptions import InvalidArgument, ServiceError
 from txrobot.shared.bus import Bus
 from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.timestamps import wall_time
 
 from ._plan import Plan, plan_of, register_plan
 from .collaborators import Evaluator, Locations, Transactions, Triggers
@@ -66,7 +67,7 @@ class LLMService:
         text = self._check_text(text)
         if self._pending >= self.config.max_pending:
             raise Busy(f"{self._pending} requests are generating; try again later", limit=self._pending)
-        record = RequestRecord(id=f"request-{next(self._ids)}", text=text, created_at=self._clock.now())
+        record = RequestRecord(id=f"request-{next(self._ids)}", text=text, created_at=wall_time())
         self._remember(record)
         self._pending += 1
         await self._publish("llm.request.received", record)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from txrobot.shared.locations import DEFAULT_LOCATIONS
+from txrobot.shared.locations import DEFAULT_LOCATIONS, MAP_DEPTH_CM, MAP_WIDTH_CM
 
 from .service import ParameterSpec
 
@@ -20,17 +20,26 @@ __all__ = ["DEFAULT_LOCATIONS", "Location", "default_parameters"]
 
 
 class Location(BaseModel):
-    """A named point of the map, in centimetres in the map frame."""
+    """A named point of the map, in centimetres in the map frame, inside the map's bounds."""
 
     model_config = ConfigDict(extra="forbid")
 
-    x_cm: float = Field(ge=-100_000, le=100_000)
-    """Map-frame x."""
-    y_cm: float = Field(ge=-100_000, le=100_000)
-    """Map-frame y."""
+    x_cm: float = Field(ge=0, le=MAP_WIDTH_CM)
+    """Map-frame x, 0..MAP_WIDTH_CM."""
+    y_cm: float = Field(ge=0, le=MAP_DEPTH_CM)
+    """Map-frame y, 0..MAP_DEPTH_CM."""
 
 
-LocationName = Annotated[str, Field(min_length=1, max_length=64)]
+def _printable_name(name: str) -> str:
+    if name != name.strip() or not name.isprintable():
+        raise ValueError("a location name is printable, without spaces at either end")
+    return name
+
+
+#: 1-64 characters, printable, no space at either end ("living room", "T1").
+LocationName = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(_printable_name)]
+#: At least one named location (a drive "to the kitchen" needs a map that names places).
+Locations = Annotated[dict[LocationName, Location], Field(min_length=1, max_length=256)]
 
 
 def default_parameters() -> list[ParameterSpec]:
@@ -44,8 +53,8 @@ def default_parameters() -> list[ParameterSpec]:
         ),
         ParameterSpec(
             "map.locations",
-            dict[LocationName, Location],
+            Locations,
             DEFAULT_LOCATIONS,
-            "Named locations of the map (name -> map-frame centimetres).",
+            "Named locations of the map (name -> map-frame centimetres inside the map; at least one).",
         ),
     ]

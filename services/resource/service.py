@@ -2,7 +2,9 @@
 
 Robot nodes register their resources grouped by robot and send heartbeats; a
 resource is ONLINE while they arrive and goes OFFLINE once ``heartbeat_timeout``
-has passed since the last one (checked every ``check_interval``).
+has passed since the last one (checked every ``check_interval``). A robot
+marked unreachable (the robot port cannot call its node back) keeps its
+resources OFFLINE, heartbeats or not, until it is marked reachable again.
 
 Leases are taken for a *set* of resources at once, all or nothing: every call
 checks the whole set before it changes anything, and no call waits while it
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -79,6 +82,7 @@ class ResourceService:
         self._last_heartbeat: dict[str, float] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self._retired_epochs: dict[str, int] = {}
+        self._unreachable: dict[str, str] = {}
 
     # -- lifecycle -------------------------------------------------------
 
@@ -120,15 +124,22 @@ class ResourceService:
     # -- registration and heartbeats -------------------------------------
 
     async def register_robot(
-        self, robot: str, resources: Sequence[Resource | Mapping[str, Any]]
+        self, robot: str, resources: Sequence[Resource | Mapping[str, Any]], *, unreachable: str | None = None
     ) -> list[Resource]:
         """Register (or re-register) ``robot`` with ``resources``; all go online.
 
         Re-registering keeps the epochs and leases of resources that stay and
-        drops (and frees) the ones no longer listed.
+        drops (and frees) the ones no longer listed. With ``unreachable`` (the
+        reason), the robot is registered but its resources stay offline (see
+        :meth:`set_reachable`).
         """
         check_id(robot, "robot", topic_safe=True)
         specs = self._validate_resources(robot, resources)
+        if unreachable is None:
+            self._unreachable.pop(robot, None)
+        else:
+            self._unreachable[robot] = unreachable
+        state = ResourceState.ONLINE if unreachable is None else ResourceState.OFFLINE
         now = self._clock.now()
         previous = set(self._robots.get(robot, ()))
         dropped = previous - {spec.id for spec in specs}
@@ -141,7 +152,7 @@ class ResourceService:
                 entry = self._entries[spec.id] = _Entry(
                     spec.model_copy(update={"holders": [], "epoch": epoch})
                 )
-            entry.resource.state = ResourceState.ONLINE
+            entry.resource.state = state
             entry.resource.last_heartbeat = now
             registered.append(entry.resource.model_copy(deep=True))
         removed = [self._retire(rid) for rid in sorted(dropped)]
@@ -152,7 +163,7 @@ class ResourceService:
             await self._publish("resource.removed", resource=self._dump(resource))
         for resource in registered:
             await self._publish("resource.registered", resource=self._dump(resource))
-            await self._publish("resource.online", resource=self._dump(resource))
+            await self._publish(f"resource.{state.value}", resource=self._dump(resource))
         return registered
 
     async def unregister_robot(self, robot: str) -> None:
@@ -160,6 +171,7 @@ class ResourceService:
         ids = self._robot_ids(robot)
         del self._robots[robot]
         self._last_heartbeat.pop(robot, None)
+        self._unreachable.pop(robot, None)
         removed = [self._retire(rid) for rid in ids]
         for resource in removed:
             await self._publish("resource.removed", resource=self._dump(resource))
@@ -170,6 +182,8 @@ class ResourceService:
         ids = self._robot_ids(robot)
         now = self._clock.now()
         self._last_heartbeat[robot] = now
+        if robot in self._unreachable:
+            return
         revived = []
         for rid in ids:  # last_heartbeat is filled in on reads: a beat stays cheap
             resource = self._entries[rid].resource
@@ -178,6 +192,37 @@ class ResourceService:
                 revived.append(self._dump(resource))
         for payload in revived:
             await self._publish("resource.online", resource=payload)
+
+    async def set_reachable(self, robot: str, reason: str | None) -> None:
+        """Mark ``robot`` unreachable (``reason``: its resources go offline) or reachable (``None``).
+
+        A robot marked reachable again comes back online if its last heartbeat
+        is within the timeout (else with its next heartbeat).
+        """
+        ids = self._robot_ids(robot)
+        if reason is None:
+            if self._unreachable.pop(robot, None) is None:
+                return
+            age = self._clock.now() - self._last_heartbeat.get(robot, -math.inf)
+            if age <= self.config.heartbeat_timeout:
+                await self._set_states(ids, ResourceState.ONLINE)
+        else:
+            self._unreachable[robot] = reason
+            await self._set_states(ids, ResourceState.OFFLINE)
+
+    def unreachable(self, robot: str) -> str | None:
+        """Why ``robot`` is unreachable, or ``None`` while it is reachable (or unknown)."""
+        return self._unreachable.get(robot)
+
+    async def _set_states(self, ids: list[str], state: ResourceState) -> None:
+        changed = []
+        for rid in ids:
+            resource = self._entries[rid].resource
+            if resource.state is not state:
+                resource.state = state
+                changed.append(self._dump(resource))
+        for payload in changed:
+            await self._publish(f"resource.{state.value}", resource=payload)
 
     async def check_heartbeats(self) -> list[str]:
         """Take resources offline whose robot's heartbeat is older than the timeout.

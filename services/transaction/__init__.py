@@ -2,12 +2,13 @@
 
 from .bus_dispatcher import BusTaskDispatcher
 from .dispatcher import TaskDispatcher
-from .service import TransactionConfig, TransactionInput, TransactionService
+from .service import Positions, TransactionConfig, TransactionInput, TransactionService
 from .weights import AttributeWeight, PreferRobot, StraightLineDistance, default_weights
 
 __all__ = [
     "AttributeWeight",
     "BusTaskDispatcher",
+    "Positions",
     "PreferRobot",
     "StraightLineDistance",
     "TaskDispatcher",

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from txrobot.services.exceptions import InvalidTransition
 from txrobot.shared.models import Lease, Transaction, TransactionState
+from txrobot.shared.timestamps import wall_time
 
 from ._planner import Plan
 
@@ -57,7 +58,10 @@ class Record:
         return (-self.tx.priority, self.order)
 
     def move(self, new: TransactionState, *, call: str, reason: str = "", now: float = 0.0) -> None:
-        """Change state, or raise :class:`InvalidTransition` naming ``call``."""
+        """Change state, or raise :class:`InvalidTransition` naming ``call``.
+
+        ``ended_at`` is the wall-clock moment (:func:`wall_time`), not ``now`` (the scheduling clock).
+        """
         if new not in TRANSITIONS[self.tx.state]:
             raise InvalidTransition(
                 f"{call}: transaction {self.id!r} is {self.tx.state.value} and cannot become {new.value}",
@@ -69,4 +73,4 @@ class Record:
         if reason:
             self.tx.reason = reason
         if new in ENDED:
-            self.tx.ended_at = now
+            self.tx.ended_at = wall_time()

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from pydantic import ValidationError
+from pydantic_core import ErrorDetails
 
 from txrobot.services._ids import check_id
 from txrobot.services.exceptions import (
@@ -15,19 +16,32 @@ from txrobot.services.exceptions import (
     InvalidPriority,
     UnknownTaskKind,
 )
-from txrobot.shared.catalogue import EMERGENCY_STOP, Catalogue
-from txrobot.shared.models import Transaction
+from txrobot.shared.catalogue import EMERGENCY_STOP, Catalogue, TaskKind
+from txrobot.shared.models import Task, Transaction
 
 from .weights import AttributeWeight
 
-__all__ = ["MAX_TASK_LISTS", "MAX_TASKS_PER_LIST", "check_parameters", "parse_transaction"]
+__all__ = [
+    "EVENT_REFERENCE",
+    "MAX_TASKS_PER_LIST",
+    "MAX_TASK_LISTS",
+    "Locations",
+    "check_parameters",
+    "parse_transaction",
+]
 
 MAX_TASK_LISTS = 16
 MAX_TASKS_PER_LIST = 64
-MAX_WAIT_SECONDS = 3600.0
 MAX_LABEL = 200
 MAX_PARAMETER_BYTES = 16 << 10
 _SERVER_FIELDS = ("state", "reason", "leased", "created_at", "ended_at")
+
+#: A trigger template's parameter ``"$event.PATH"`` is replaced when the trigger fires (the
+#: trigger service's ``EVENT_PREFIX``); until then only the template's other parameters are checked.
+EVENT_REFERENCE = "$event."
+
+#: The map's named locations: name -> ``{"x_cm", "y_cm"}``.
+Locations = Mapping[str, Mapping[str, float]]
 
 
 def parse_transaction(
@@ -36,8 +50,14 @@ def parse_transaction(
     catalogue: Catalogue,
     weights: Mapping[str, AttributeWeight],
     max_priority: int,
+    locations: Locations | None = None,
+    template: bool = False,
 ) -> Transaction:
-    """A validated copy of ``data`` with each task's resource kinds filled in."""
+    """A validated copy of ``data`` with each task's resource kinds filled in.
+
+    A drive's named location must be one of ``locations`` (not checked when ``None``); in a
+    ``template`` (a trigger's) any parameter may be an ``"$event.PATH"`` reference.
+    """
     tx = _model(data)
     if tx.id:
         check_id(tx.id, "transaction id", field="id")
@@ -53,14 +73,21 @@ def parse_transaction(
     for index, task_list in enumerate(tx.task_lists):
         for position, task in enumerate(task_list.tasks):
             _fill_task(task, catalogue, where=f"task_lists.{index}.tasks.{position}")
-    check_parameters(tx)
     _check_emergency(tx)
+    check_parameters(tx, catalogue, locations=locations, template=template)
     _check_attributes(tx, weights)
     return tx
 
 
-def check_parameters(tx: Transaction) -> None:
-    """The checks that depend on the tasks' parameters alone (all a trigger's substitution can change)."""
+def check_parameters(
+    tx: Transaction, catalogue: Catalogue, *, locations: Locations | None = None, template: bool = False
+) -> None:
+    """The checks that depend on the tasks' parameters alone (all a trigger's substitution can change).
+
+    Each task's parameters must fit the schema of its kind (the catalogue's task table); the
+    first misfit raises :class:`InvalidArgument` naming its field, e.g.
+    ``task_lists.0.tasks.1.parameters.text``.
+    """
     for index, task_list in enumerate(tx.task_lists):
         for position, task in enumerate(task_list.tasks):
             where = f"task_lists.{index}.tasks.{position}"
@@ -68,20 +95,34 @@ def check_parameters(tx: Transaction) -> None:
                 raise InvalidArgument(
                     f"task parameters over {MAX_PARAMETER_BYTES} bytes", field=f"{where}.parameters"
                 )
-            if task.kind == "Wait":
-                _check_wait(task.parameters.get("seconds"), where)
+            error = _misfit(catalogue.task_kinds[task.kind], task, locations, template)
+            if error is not None:
+                raise _invalid(error, task.kind, where, index, position)
 
 
-def _check_wait(seconds: object, where: str) -> None:
-    if (
-        isinstance(seconds, bool)
-        or not isinstance(seconds, int | float)
-        or not 0 <= seconds <= MAX_WAIT_SECONDS
-    ):
-        raise InvalidArgument(
-            f"{where}: Wait needs 'seconds' between 0 and {MAX_WAIT_SECONDS}",
-            field=f"{where}.parameters.seconds",
-        )
+def _misfit(kind: TaskKind, task: Task, locations: Locations | None, template: bool) -> ErrorDetails | None:
+    """The first schema error of the task's parameters, leaving out what references may still fix."""
+    references = {name for name, value in task.parameters.items() if template and _is_reference(value)}
+    given = {name: value for name, value in task.parameters.items() if name not in references}
+    try:
+        kind.check(given, locations=locations)
+    except ValidationError as exc:
+        errors = [e for e in exc.errors() if not references or (e["loc"] and e["loc"][0] not in references)]
+        return errors[0] if errors else None
+    return None
+
+
+def _invalid(error: ErrorDetails, kind: str, where: str, index: int, position: int) -> InvalidArgument:
+    field = ".".join([f"{where}.parameters", *(str(part) for part in error["loc"])])
+    message = error["msg"].removeprefix("Value error, ")
+    context: dict[str, Any] = {"field": field, "kind": kind, "task_list": index, "task": position}
+    if error["type"] == "unknown_location":
+        context["location"] = error["input"]
+    return InvalidArgument(f"{field}: {kind}: {message}", **context)
+
+
+def _is_reference(value: object) -> bool:
+    return isinstance(value, str) and value.startswith(EVENT_REFERENCE)
 
 
 def _model(data: Transaction | Mapping[str, Any]) -> Transaction:
@@ -134,6 +175,7 @@ def _fill_task(task: Any, catalogue: Catalogue, *, where: str) -> None:
             f"{where}: task {task.kind!r} needs {list(kind.resources)}, not {task.resources}", kind=task.kind
         )
     task.resources = list(kind.resources)
+    task.status, task.reason, task.output = None, "", {}  # the service records them as the task runs
 
 
 def _check_emergency(tx: Transaction) -> None:

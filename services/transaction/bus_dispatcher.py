@@ -2,8 +2,11 @@
 
 Every run is a :class:`StartTask` request to the robot; a refusal or no
 answer in time is a FAILED result at once; otherwise the run's result
-arrives on the robot's result topic. Cancelling sends a :class:`CancelTask`
-and waits a while for the node's CANCELLED result.
+arrives on the robot's result topic (a result on another robot's topic is
+ignored). Cancelling sends a :class:`CancelTask` and waits a while for the
+node's CANCELLED result. A robot that went offline gets a :class:`CancelTask`
+for each of its runs too (it may still hear commands), and its runs end at
+once.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import contextlib
 from collections.abc import Sequence
 
 from txrobot.shared.bus import Bus, RequestTimeout, Subscription, SubscriptionClosed
+from txrobot.shared.catalogue import EMERGENCY_STOP
 from txrobot.shared.models import Lease, Task, TaskResult, TaskStatus
 from txrobot.shared.robot.bus_protocol import (
     RESULTS_PATTERN,
@@ -21,6 +25,7 @@ from txrobot.shared.robot.bus_protocol import (
     StartTask,
     cancel_topic,
     result_of,
+    result_topic,
     start_topic,
 )
 
@@ -40,6 +45,7 @@ class BusTaskDispatcher(TaskDispatcher):
         self.cancel_timeout = cancel_timeout
         self._pending: dict[str, asyncio.Future[TaskResult]] = {}
         self._robot_of: dict[str, str] = {}
+        self._stops: set[str] = set()
         self._reader: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
@@ -58,6 +64,8 @@ class BusTaskDispatcher(TaskDispatcher):
         await self.start()
         future = self._pending[run_id] = asyncio.get_running_loop().create_future()
         self._robot_of[run_id] = robot
+        if task.kind == EMERGENCY_STOP:
+            self._stops.add(run_id)
         try:
             accepted = await self._send_start(robot, task, leases, run_id)
             if accepted is not None:
@@ -69,13 +77,22 @@ class BusTaskDispatcher(TaskDispatcher):
         finally:
             self._pending.pop(run_id, None)
             self._robot_of.pop(run_id, None)
+            self._stops.discard(run_id)
 
-    def robot_lost(self, robot: str) -> None:
-        for run_id, owner in list(self._robot_of.items()):
-            future = self._pending.get(run_id)
-            if owner == robot and future is not None and not future.done():
-                reason = f"robot {robot!r} went offline"
-                future.set_result(TaskResult(run_id=run_id, status=TaskStatus.FAILED, reason=reason))
+    async def robot_lost(self, robot: str) -> None:
+        lost = [
+            run_id
+            for run_id, owner in self._robot_of.items()
+            if owner == robot and run_id in self._pending and not self._pending[run_id].done()
+        ]
+        for run_id in lost:
+            reason = f"robot {robot!r} went offline"
+            self._pending[run_id].set_result(
+                TaskResult(run_id=run_id, status=TaskStatus.FAILED, reason=reason)
+            )
+        for run_id in lost:
+            if run_id not in self._stops:  # cancelling a stop would not stop anything
+                await self._send_cancel(robot, run_id)
 
     async def _send_start(
         self, robot: str, task: Task, leases: Sequence[Lease], run_id: str
@@ -102,18 +119,23 @@ class BusTaskDispatcher(TaskDispatcher):
     async def _cancel(self, robot: str, run_id: str, future: asyncio.Future[TaskResult]) -> None:
         if future.done():
             return
+        await self._send_cancel(robot, run_id)
+        with contextlib.suppress(TimeoutError, asyncio.CancelledError):
+            await asyncio.wait_for(asyncio.shield(future), self.cancel_timeout)
+
+    async def _send_cancel(self, robot: str, run_id: str) -> None:
         with contextlib.suppress(Exception):
             payload = CancelTask(run_id=run_id).model_dump()
             await self._bus.publish(cancel_topic(robot), payload, source="transaction")
-        with contextlib.suppress(TimeoutError, asyncio.CancelledError):
-            await asyncio.wait_for(asyncio.shield(future), self.cancel_timeout)
 
     async def _read(self, results: Subscription) -> None:
         with contextlib.suppress(SubscriptionClosed):
             async for event in results:
                 result = result_of(event)
                 future = self._pending.get(result.run_id)
-                if future is not None and not future.done():
+                if future is None or future.done():
+                    continue
+                if event.type == result_topic(self._robot_of[result.run_id]):  # only the run's robot
                     future.set_result(result)
 
 

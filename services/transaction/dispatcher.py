@@ -26,8 +26,11 @@ class TaskDispatcher(ABC):
     async def stop(self) -> None:  # noqa: B027 - optional hook
         """Release what :meth:`start` took (idempotent)."""
 
-    def robot_lost(self, robot: str) -> None:  # noqa: B027 - optional hook
-        """``robot`` went offline: its runs end now instead of awaiting a reply."""
+    async def robot_lost(self, robot: str) -> None:  # noqa: B027 - optional hook
+        """``robot`` went offline: its runs end now instead of awaiting a reply.
+
+        The robot may still hear commands (only its heartbeats stopped): tell it to cancel them.
+        """
 
     @abstractmethod
     async def run(self, robot: str, task: Task, leases: Sequence[Lease], run_id: str) -> TaskResult:

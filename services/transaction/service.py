@@ -18,7 +18,7 @@ import contextlib
 import itertools
 import logging
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,15 +35,17 @@ from txrobot.shared.bus import Bus, SubscriptionClosed
 from txrobot.shared.catalogue import EMERGENCY_STOP, INTERNAL_TASKS, Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import ResourceState, Task, TaskResult, TaskStatus, Transaction, TransactionState
+from txrobot.shared.task_parameters import TASK_TIMING, TaskSite
+from txrobot.shared.timestamps import wall_time
 
 from ._planner import Plan, Planner, ResourceView
 from ._record import Record
-from ._validation import check_parameters, parse_transaction
+from ._validation import Locations, check_parameters, parse_transaction
 from .bus_dispatcher import BusTaskDispatcher
 from .dispatcher import TaskDispatcher
 from .weights import AttributeWeight, default_weights
 
-__all__ = ["TransactionConfig", "TransactionInput", "TransactionService"]
+__all__ = ["Positions", "TransactionConfig", "TransactionInput", "TransactionService"]
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +53,9 @@ _WATCHED = "resource.*"
 
 #: What :meth:`TransactionService.register` takes: a checked transaction, a model or its JSON data.
 TransactionInput = Checked[Transaction] | Transaction | Mapping[str, Any]
+
+#: A robot's position (map centimetres), if known: what a drive's timeout starts from.
+Positions = Callable[[str], tuple[float, float] | None]
 
 
 @dataclass
@@ -78,6 +83,10 @@ class _TaskFailed(Exception):
     pass
 
 
+def _outcome(result: TaskResult) -> str:
+    return f"{result.status.value}: {result.reason or 'no reason given'}"
+
+
 class TransactionService:
     """Queues, schedules, runs and ends transactions."""
 
@@ -91,7 +100,11 @@ class TransactionService:
         config: TransactionConfig | None = None,
         dispatcher: TaskDispatcher | None = None,
         weights: Mapping[str, AttributeWeight] | None = None,
+        locations: Callable[[], Locations] | None = None,
+        positions: Positions | None = None,
     ) -> None:
+        """``locations`` gives the map's named locations (a drive must name one of them; unchecked
+        without it), ``positions`` a robot's position (a drive's timeout starts from it)."""
         self._bus = bus
         self._resources = resources
         self._catalogue = catalogue or default_catalogue()
@@ -99,6 +112,8 @@ class TransactionService:
         self.config = config or TransactionConfig()
         self._dispatcher = dispatcher or BusTaskDispatcher(bus)
         self.weights: dict[str, AttributeWeight] = {**default_weights(), **(weights or {})}
+        self._locations = locations
+        self._positions = positions
         self._planner = Planner(self.config.per_list_candidates, self.config.beam)
         self._records: dict[str, Record] = {}
         self._queue: list[Record] = []
@@ -151,19 +166,28 @@ class TransactionService:
 
     # -- public API ------------------------------------------------------
 
-    def check(self, data: TransactionInput) -> Checked[Transaction]:
-        """The transaction as :meth:`register` would accept it, sealed so that it is not validated again."""
+    def check(self, data: TransactionInput, *, template: bool = False) -> Checked[Transaction]:
+        """The transaction as :meth:`register` would accept it, sealed so that it is not validated again.
+
+        A ``template`` (a trigger's) may give parameters as ``"$event.PATH"`` references; they are
+        checked when the trigger fires (:meth:`with_parameters`).
+        """
         if isinstance(data, Checked) and data.checked_by(self):
             return data
         raw = data.value if isinstance(data, Checked) else data
         tx = parse_transaction(
-            raw, catalogue=self._catalogue, weights=self.weights, max_priority=self.config.max_priority
+            raw,
+            catalogue=self._catalogue,
+            weights=self.weights,
+            max_priority=self.config.max_priority,
+            locations=self._map(),
+            template=template,
         )
         return Checked(tx, self)
 
-    def validate(self, data: TransactionInput) -> Transaction:
+    def validate(self, data: TransactionInput, *, template: bool = False) -> Transaction:
         """The transaction as :meth:`register` would accept it, without registering it."""
-        return self.check(data).value.model_copy(deep=True)
+        return self.check(data, template=template).value.model_copy(deep=True)
 
     def with_parameters(
         self, template: Checked[Transaction], parameters: Sequence[Sequence[dict[str, Any]]]
@@ -180,7 +204,7 @@ class TransactionService:
         for task_list, row in zip(tx.task_lists, parameters, strict=True):
             for task, values in zip(task_list.tasks, row, strict=True):
                 task.parameters = dict(values)
-        check_parameters(tx)
+        check_parameters(tx, self._catalogue, locations=self._map())
         return Checked(tx, self)
 
     async def register(self, data: TransactionInput) -> Transaction:
@@ -192,7 +216,7 @@ class TransactionService:
         tx.id = tx.id or self._next_id()
         if tx.id in self._records:
             raise DuplicateId(f"transaction id {tx.id!r} is taken", transaction=tx.id)
-        tx.created_at = self._clock.now()
+        tx.created_at = wall_time()  # a moment to report; scheduling runs on self._clock
         record = self._new_record(tx)
         self._records[tx.id] = record
         self._unsettled[tx.id] = record
@@ -323,7 +347,7 @@ class TransactionService:
             lost = [rid for rid in record.leases if states.get(rid) is not ResourceState.ONLINE]
             if lost:
                 for rid in lost:
-                    self._dispatcher.robot_lost(record.robots.get(rid, ""))
+                    await self._dispatcher.robot_lost(record.robots.get(rid, ""))
                 await self._abort(record, f"resource {lost[0]!r} went offline", call="resource offline")
                 aborted = True
         return aborted
@@ -380,17 +404,13 @@ class TransactionService:
         await self._settle(record)
 
     async def _run_lists(self, record: Record) -> str | None:
+        if record.emergency:
+            return await self._run_emergency(record)
         failure: str | None = None
         try:
             async with asyncio.TaskGroup() as group:
-                if record.emergency:
-                    for rid in record.leases:
-                        group.create_task(
-                            self._run_task(record, 0, 0, record.tx.task_lists[0].tasks[0], [rid])
-                        )
-                else:
-                    for index in range(len(record.tx.task_lists)):
-                        group.create_task(self._run_list(record, index))
+                for index in range(len(record.tx.task_lists)):
+                    group.create_task(self._run_list(record, index))
         except* _TaskFailed as failures:
             failure = str(failures.exceptions[0])
         return failure
@@ -402,7 +422,41 @@ class TransactionService:
         for position, task in enumerate(record.tx.task_lists[index].tasks):
             await self._run_task(record, index, position, task, [by_kind[k] for k in task.resources])
 
+    async def _run_emergency(self, record: Record) -> str | None:
+        """Stop every leased base at once; the failure names every robot that did not confirm."""
+        task = record.tx.task_lists[0].tasks[0]
+        rids = list(record.leases)
+        results = await asyncio.gather(*(self._dispatch(record, 0, 0, task, [rid]) for rid in rids))
+        outcomes = {record.robots[rid]: result for rid, result in zip(rids, results, strict=True)}
+        unconfirmed = {robot: r for robot, r in outcomes.items() if r.status is not TaskStatus.SUCCEEDED}
+        task.output = {
+            "confirmed": sorted(robot for robot in outcomes if robot not in unconfirmed),
+            "unconfirmed": sorted(unconfirmed),
+        }
+        task.status = TaskStatus.FAILED if unconfirmed else TaskStatus.SUCCEEDED
+        if not unconfirmed:
+            return None
+        task.reason = "emergency stop not confirmed by " + ", ".join(
+            f"{robot} ({_outcome(result)})" for robot, result in sorted(unconfirmed.items())
+        )
+        return task.reason
+
     async def _run_task(self, record: Record, index: int, position: int, task: Task, rids: list[str]) -> None:
+        try:
+            result = await self._dispatch(record, index, position, task, rids)
+        except asyncio.CancelledError:
+            task.status, task.reason = TaskStatus.CANCELLED, record.tx.reason or "cancelled"
+            raise
+        task.status, task.reason, task.output = result.status, result.reason, dict(result.output)
+        if result.status is not TaskStatus.SUCCEEDED:
+            robot = record.robots[rids[0]] if rids else ""
+            where = f" on {robot}" if robot else ""
+            raise _TaskFailed(f"task {task.kind}{where} {_outcome(result)}")
+
+    async def _dispatch(
+        self, record: Record, index: int, position: int, task: Task, rids: list[str]
+    ) -> TaskResult:
+        """Run one task (on the robot of ``rids``, or here) within its timeout; publish ``task.*`` events."""
         run_id = f"{record.id}/{index}/{position}"
         robot = record.robots[rids[0]] if rids else ""
         if record.emergency:
@@ -416,21 +470,44 @@ class TransactionService:
         }
         await self._bus.publish("task.started", {**context, "run_id": run_id}, source="transaction")
         if task.kind in INTERNAL_TASKS:
-            result = await self._run_internal(task, run_id)
+            run = self._run_internal(task, run_id)
         else:
-            leases = [record.leases[rid] for rid in rids]
-            result = await self._dispatcher.run(robot, task, leases, run_id)
+            run = self._dispatcher.run(robot, task, [record.leases[rid] for rid in rids], run_id)
+        result = await self._within(run, self._limit(task, robot), run_id)
         outcome = {**context, "run_id": run_id, "reason": result.reason, "output": result.output}
         if result.status is TaskStatus.SUCCEEDED:
             await self._bus.publish("task.finished", outcome, source="transaction")
-            return
-        await self._bus.publish(
-            "task.failed", {**outcome, "status": result.status.value}, source="transaction"
-        )
-        where = f" on {robot}" if robot else ""
-        raise _TaskFailed(
-            f"task {task.kind}{where} {result.status.value}: {result.reason or 'no reason given'}"
-        )
+        else:
+            await self._bus.publish(
+                "task.failed", {**outcome, "status": result.status.value}, source="transaction"
+            )
+        return result
+
+    def _limit(self, task: Task, robot: str) -> float:
+        """Seconds ``task`` may run: its ``timeout_s``, else what its kind derives from its parameters."""
+        locations = self._map() or {}
+        start = self._positions(robot) if self._positions is not None and robot else None
+        try:
+            parameters = self._catalogue.task_kinds[task.kind].check(task.parameters)
+        except ValueError:  # checked on submission; a catalogue changed since gets the longest limit
+            return TASK_TIMING.max_s
+        return parameters.limit_s(TaskSite(start=start, locations=locations))
+
+    async def _within(self, run: Awaitable[TaskResult], limit: float, run_id: str) -> TaskResult:
+        """``run``'s result, or FAILED after ``limit`` seconds (``run`` is cancelled: the robot is told)."""
+        runner = asyncio.ensure_future(run)
+        timer = asyncio.ensure_future(self._clock.sleep(limit))
+        try:
+            await asyncio.wait((runner, timer), return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            timer.cancel()
+            if not runner.done():
+                runner.cancel()
+                await asyncio.wait((runner,))  # the dispatcher sends the cancel and awaits the robot
+        if runner.cancelled():
+            reason = f"timed out: no result within {limit:g} s (the robot was told to cancel)"
+            return TaskResult(run_id=run_id, status=TaskStatus.FAILED, reason=reason)
+        return runner.result()
 
     async def _run_internal(self, task: Task, run_id: str) -> TaskResult:
         await self._clock.sleep(float(task.parameters["seconds"]))
@@ -468,6 +545,9 @@ class TransactionService:
         self.request_tick()
 
     # -- helpers ----------------------------------------------------------
+
+    def _map(self) -> Locations | None:
+        return self._locations() if self._locations is not None else None
 
     def _next_id(self) -> str:
         while (candidate := f"tx-{next(self._ids)}") in self._records:
@@ -530,7 +610,7 @@ class TransactionService:
     async def _on_resource_event(self, event) -> None:
         if event.type in ("resource.offline", "resource.removed"):
             rid = event.payload["resource"]["id"]
-            self._dispatcher.robot_lost(event.payload["resource"]["robot"])
+            await self._dispatcher.robot_lost(event.payload["resource"]["robot"])
             for record in [r for r in self._unsettled.values() if r.state is TransactionState.RUNNING]:
                 if rid in record.leases:
                     await self._abort(record, f"resource {rid!r} went offline", call="resource offline")

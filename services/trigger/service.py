@@ -268,7 +268,7 @@ class TriggerService:
 def _validate_template(transactions: TransactionService, template: Transaction) -> Transaction:
     """The validated template (resource kinds filled in); errors name their field relative to the trigger."""
     try:
-        return transactions.validate(template)
+        return transactions.validate(template, template=True)
     except ServiceError as exc:
         field = exc.context.get("field")
         context = {**exc.context, "field": f"transaction.{field}" if field else "transaction"}

@@ -3,9 +3,12 @@
 :class:`NodeRuntime` runs a :class:`RobotNode` against an :class:`Uplink`:
 it registers, beats, starts tasks after checking their leases against the
 epoch fence, cancels them, cancels tasks whose lease a newer holder
-superseded, and reports every outcome exactly once. Links add the inbound
-half (commands from the bus or from a Thrift server) and call
-:meth:`start_task`, :meth:`cancel_task` and :meth:`lease_changed`.
+superseded, and reports every outcome exactly once. When no heartbeat got
+through for ``gateway_timeout`` seconds, the server has given the robot's
+leases up: the runtime cancels its running tasks itself, so that nothing
+keeps moving that nobody holds. Links add the inbound half (commands from
+the bus or from a Thrift server) and call :meth:`start_task`,
+:meth:`cancel_task` and :meth:`lease_changed`.
 """
 
 from __future__ import annotations
@@ -25,28 +28,46 @@ from .exceptions import TaskFailed, TaskRefused
 from .node import RobotNode, TaskContext
 from .uplink import Uplink
 
-__all__ = ["NodeRuntime"]
+__all__ = ["DEFAULT_GATEWAY_TIMEOUT", "NodeRuntime"]
 
 log = logging.getLogger(__name__)
+
+DEFAULT_GATEWAY_TIMEOUT = 3.0
+"""The server's default heartbeat timeout (the parameter ``heartbeat.timeout``)."""
 
 
 class NodeRuntime:
     """Registration, heartbeats, fencing and task execution for one node."""
 
     def __init__(
-        self, node: RobotNode, uplink: Uplink, *, clock: Clock | None = None, heartbeat_interval: float = 0.5
+        self,
+        node: RobotNode,
+        uplink: Uplink,
+        *,
+        clock: Clock | None = None,
+        heartbeat_interval: float = 0.5,
+        gateway_timeout: float = DEFAULT_GATEWAY_TIMEOUT,
     ) -> None:
-        if heartbeat_interval <= 0:
-            raise ValueError(f"heartbeat_interval must be positive, got {heartbeat_interval}")
+        """``gateway_timeout``: seconds without a heartbeat getting through after which running tasks
+        are cancelled (the server's heartbeat timeout: it has given the leases up by then)."""
+        if heartbeat_interval <= 0 or gateway_timeout <= 0:
+            raise ValueError(
+                f"heartbeat_interval and gateway_timeout must be positive, got {heartbeat_interval}, "
+                f"{gateway_timeout}"
+            )
         self.node = node
         self.uplink = uplink
         self._clock = clock or MonotonicClock()
         self.heartbeat_interval = heartbeat_interval
+        self.gateway_timeout = gateway_timeout
+        self._last_contact = self._clock.now()
+        self._why: dict[str, str] = {}
         self.fence = EpochFence()
         self.refused = 0
         self._own: set[str] = set()
         self._running: dict[str, tuple[asyncio.Task[None], list[Lease]]] = {}
         self._beater: asyncio.Task[None] | None = None
+        self._watchdog: asyncio.Task[None] | None = None
         self._silent = False
 
     @property
@@ -60,9 +81,11 @@ class NodeRuntime:
             return
         await self._register()
         self._beater = asyncio.create_task(self._heartbeats(), name=f"{self.robot}-heartbeat")
+        self._watchdog = asyncio.create_task(self._watch_gateway(), name=f"{self.robot}-gateway-watchdog")
 
     async def _register(self) -> None:
         registered = await self.uplink.register(self.robot, self.node.resources())
+        self._last_contact = self._clock.now()
         self._own = {r.id for r in registered}
         for resource in registered:
             self.fence.observe(resource.id, resource.epoch)
@@ -155,7 +178,7 @@ class NodeRuntime:
             else:
                 output = dict(await self.node.execute(task, self._context(run_id, leases)))
         except asyncio.CancelledError:
-            status, reason = TaskStatus.CANCELLED, "cancelled"
+            status, reason = TaskStatus.CANCELLED, self._why.pop(run_id, "cancelled")
         except TaskFailed as exc:
             status, reason = TaskStatus.FAILED, str(exc)
         except Exception as exc:  # a node bug must still produce a result
@@ -163,6 +186,7 @@ class NodeRuntime:
             status, reason = TaskStatus.FAILED, f"node error: {exc}"
         finally:
             self._running.pop(run_id, None)
+            self._why.pop(run_id, None)
         if not self._silent:
             await self._report(TaskResult(run_id=run_id, status=status, reason=reason, output=output))
 
@@ -180,9 +204,10 @@ class NodeRuntime:
 
     async def _shutdown(self) -> None:
         tasks = [runner for runner, _ in self._running.values()]
-        if self._beater is not None:
-            tasks.append(self._beater)
-            self._beater = None
+        for helper in (self._beater, self._watchdog):
+            if helper is not None:
+                tasks.append(helper)
+        self._beater = self._watchdog = None
         for task in tasks:
             task.cancel()
         for task in tasks:
@@ -194,6 +219,7 @@ class NodeRuntime:
             await self._clock.sleep(self.heartbeat_interval)
             try:
                 await self.uplink.heartbeat(self.robot)
+                self._last_contact = self._clock.now()
             except Exception as exc:  # keep beating: the server may come back
                 if not _forgotten(exc):
                     log.warning("heartbeat of %s failed: %s", self.robot, exc)
@@ -201,6 +227,18 @@ class NodeRuntime:
                 log.warning("the server forgot %s (it restarted?); registering again", self.robot)
                 with contextlib.suppress(Exception):
                     await self._register()
+
+    async def _watch_gateway(self) -> None:
+        """Cancel the running tasks once no heartbeat got through for ``gateway_timeout``."""
+        while True:
+            await self._clock.sleep(min(self.heartbeat_interval, self.gateway_timeout / 2))
+            silent_s = self._clock.now() - self._last_contact
+            if self._running and silent_s > self.gateway_timeout:
+                reason = f"cancelled: the gateway was unreachable for {silent_s:.1f} s"
+                log.warning("%s: %s; stopping %d task(s)", self.robot, reason, len(self._running))
+                for run_id, (runner, _) in list(self._running.items()):
+                    self._why.setdefault(run_id, reason)
+                    runner.cancel()
 
 
 def _forgotten(exc: Exception) -> bool:

@@ -2,11 +2,15 @@
 
 The node serves ``RobotNode`` (commands) on ``listen_host:listen_port`` and
 calls ``RobotGateway`` at ``gateway_host:gateway_port`` (see
-``idl/txrobot.thrift`` and docs/robot-protocol.md).
+``idl/txrobot.thrift`` and docs/robot-protocol.md), with the robot's
+``secret`` and, with ``tls``, over TLS. Every new connection to the gateway
+after the first registration authenticates first (``authenticate``), so a
+reconnect keeps speaking for the robot.
 """
 
 from __future__ import annotations
 
+import ssl
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -35,10 +39,28 @@ __all__ = ["ThriftLink", "ThriftUplink"]
 class ThriftUplink(Uplink):
     """RobotGateway calls over Thrift; a refused call raises :class:`RobotError`."""
 
-    def __init__(self, host: str, port: int, *, callback_host: str, callback_port: int, timeout: float = 5.0):
-        self._client = ThriftClient(_t.RobotGateway, host, port, timeout=timeout)
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        *,
+        callback_host: str,
+        callback_port: int,
+        timeout: float = 5.0,
+        secret: str = "",
+        tls: ssl.SSLContext | None = None,
+    ):
+        self._client = ThriftClient(
+            _t.RobotGateway, host, port, timeout=timeout, tls=tls, on_connect=self._authenticate
+        )
         self.callback_host = callback_host
         self.callback_port = callback_port
+        self._secret = secret
+        self._robot: str | None = None
+
+    async def _authenticate(self, client: Any) -> None:
+        if self._robot is not None:
+            await client.authenticate(self._robot, self._secret)
 
     async def _call(self, method: str, *args: Any) -> Any:
         try:
@@ -48,7 +70,10 @@ class ThriftUplink(Uplink):
 
     async def register(self, robot: str, resources: Sequence[Resource]) -> list[Resource]:
         wire = [model_to_thrift(r) for r in resources]
-        registered = await self._call("registerRobot", robot, wire, self.callback_host, self.callback_port)
+        registered = await self._call(
+            "registerRobot", robot, wire, self.callback_host, self.callback_port, self._secret
+        )
+        self._robot = robot
         return [thrift_to_model(r) for r in registered]
 
     async def heartbeat(self, robot: str) -> None:
@@ -105,7 +130,7 @@ class _CommandHandler:
 
 
 class ThriftLink(NodeRuntime):
-    """A node runtime that serves RobotNode and reports to a RobotGateway."""
+    """A node runtime that serves RobotNode and reports to a RobotGateway as the robot with ``secret``."""
 
     def __init__(
         self,
@@ -119,6 +144,8 @@ class ThriftLink(NodeRuntime):
         clock: Clock | None = None,
         heartbeat_interval: float = 0.5,
         timeout: float = 5.0,
+        secret: str = "",
+        tls: ssl.SSLContext | None = None,
     ) -> None:
         uplink = ThriftUplink(
             gateway_host,
@@ -126,6 +153,8 @@ class ThriftLink(NodeRuntime):
             callback_host=advertise_host or listen_host,
             callback_port=0,
             timeout=timeout,
+            secret=secret,
+            tls=tls,
         )
         super().__init__(node, uplink, clock=clock, heartbeat_interval=heartbeat_interval)
         self._thrift_uplink = uplink

@@ -54,9 +54,11 @@ class Health(BaseModel):
 class TxRobotClient:
     """Async client of the txrobot gateway.
 
-    ``base_url`` is the API root (e.g. ``http://127.0.0.1:8765``); ``token``
-    the bearer token that mutating calls and the event stream need (reads
-    are open). ``transport`` is handed to :class:`httpx.AsyncClient` (e.g.
+    ``base_url`` is the API root (e.g. ``http://127.0.0.1:8765``, or ``https://``
+    when the gateway serves TLS); ``token`` the bearer token: a viewer token
+    reads and streams events, an operator token also submits, aborts, stops
+    and publishes, an admin token sets parameters (reads are open unless the
+    gateway turned that off). ``transport`` is handed to :class:`httpx.AsyncClient` (e.g.
     ``httpx.ASGITransport(app)``); the event stream always uses a real
     websocket to ``base_url``. Use ``async with`` or call :meth:`aclose`.
 

@@ -9,7 +9,8 @@ to blame) and ``details`` (every validation problem, for ``ValidationError``).
 Hierarchy::
 
     ApiError                     base of every client error
-    ├── AuthError                401: missing or wrong token (403: websocket refused)
+    ├── AuthError                401: missing or wrong token; 403: the token's role is too low (the
+    │                            message names the role needed), or the websocket refused it
     ├── NotFoundError            404: no such transaction, trigger, resource, robot, parameter
     ├── ConflictError            409: valid, but not in the current state (e.g. remove a running one)
     ├── InvalidRequest           422 (and 400): the request itself is wrong
@@ -64,7 +65,8 @@ class ApiError(TxrobotError):
 
 
 class AuthError(ApiError):
-    """401: the call needs a valid bearer token (or the websocket handshake was refused)."""
+    """401: the call needs a valid bearer token; 403: one with a higher role (viewer < operator < admin),
+    or the websocket handshake was refused."""
 
 
 class NotFoundError(ApiError):
