@@ -1,7 +1,19 @@
-"""The embedded model on this CPU: guided vs free decoding, compiles, tokens, choices, prefix reuse (issue 5).
+"""The embedded model on this CPU: the engines side by side (issue 17); guides and prefix reuse (issue 5).
 
-One process, the model loaded once; every figure is compared with its
-baseline measured in the same run (this machine is shared: read the ratios).
+Engines (issue 17), one run, the same merged GGUF, the same thread count:
+
+* tokens/s single stream, short and ~2,400-token context, for llama.cpp's own
+  high-level ``Llama`` (the baseline), this project's llama.cpp engine and the
+  transformers engine; batched (8 answers sharing the system prompt);
+* time to the first (greedy) choice and to all three choices of a few typical
+  requests, guided;
+* the 133-item evaluation with the default runner settings (``--eval``);
+* a fresh process: load, warm-up from the prefix cache on disk, first answer,
+  peak memory (``--startup``); ``txrobot up --robots 2`` to "language model
+  ready" and its resident memory (``--up``).
+
+The issue-5 sections (transformers engine: each guide's speed and compile,
+whitespace, prefix reuse) run with ``--guides``.
 
 * tokens/s: the same requests decoded unconstrained and under each guide
   (the time per generated token, suffix prefill included);
@@ -14,24 +26,48 @@ baseline measured in the same run (this machine is shared: read the ratios).
 * prefix reuse: the same request with the system prompt's keys/values cold
   (computed) and warm (reused).
 
-    .venv/bin/python benchmarks/bench_llm.py [--max-tokens 96] [--reps 3]
+    .venv/bin/python benchmarks/bench_llm.py [--threads 2] [--eval] [--startup] [--up] [--guides]
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import dataclasses
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-from _stats import machine_line, median, print_table
+from _stats import load_line, machine_line, median, print_table
 
 from txrobot.llm import Environment, system_prompt
-from txrobot.llm.backends import GUIDES, GenerationRequest, LocalBackend, LocalModelConfig, Message
+from txrobot.llm.backends import (
+    GUIDES,
+    GenerationRequest,
+    LlamaCppBackend,
+    LocalBackend,
+    LocalModelConfig,
+    Message,
+)
 from txrobot.llm.vocabulary import response_schema
 from txrobot.services.parameters import DEFAULT_LOCATIONS
 
 REQUESTS = ("Drive to the kitchen", "Say hello to the user", "Turn left by 90 degrees")
 TYPICAL = "go to the kitchen and, if you see someone, greet them"
+#: Typical chat requests for the time to choices (the first is the issue's).
+TYPICALS = (
+    "Go to the kitchen and say hello there.",
+    "Drive to the bedroom, look around and come back.",
+    "Ask the user whether they want a coffee and wait for the answer.",
+)
+#: An unconstrained request that makes a long answer (for tokens/s).
+STORY = "Tell me a long story about a small robot that lives in an apartment."
 
 
 def _ask(text: str, temperature: float = 0.0) -> GenerationRequest:
@@ -120,16 +156,313 @@ def _prefix(backend: LocalBackend) -> tuple[float, float]:
     return cold, time.perf_counter() - warm
 
 
+def _per_token(run, tokens: int) -> tuple[float, int]:
+    """Seconds per decoded token: (time to ``tokens``) - (time to 1), over the tokens between."""
+    run(1)  # prefix cached / warm
+    started = time.perf_counter()
+    run(1)
+    one = time.perf_counter() - started
+    started = time.perf_counter()
+    made = run(tokens)
+    many = time.perf_counter() - started
+    return (many - one) / max(1, made - 1), made
+
+
+def _llama_route(backend: LlamaCppBackend, messages):
+    request = GenerationRequest(tuple(messages), 0.0)
+
+    def run(n: int) -> int:
+        return backend.generate([request], max_tokens=n, guide=None)[0].tokens
+
+    return run
+
+
+def _raw_route(raw, backend: LlamaCppBackend, messages):
+    prefix, rest = backend.tokenize_prompt(messages)
+    prompt = prefix + rest
+
+    def run(n: int) -> int:
+        made = 0
+        for _ in raw.generate(prompt, temp=0.0, top_k=1):  # reset=True keeps the common prefix
+            made += 1
+            if made >= n:
+                break
+        return made
+
+    return run
+
+
+def _transformers_route(backend: LocalBackend, messages):
+    request = GenerationRequest(tuple(messages), 0.0)
+
+    def run(n: int) -> int:
+        return backend.generate([request], max_tokens=n, guide=None)[0].tokens
+
+    return run
+
+
+def _batched(backend, tokens: int) -> float:
+    """Aggregate tokens/s of 8 unconstrained answers sharing the system prompt (one batch)."""
+    requests = [_ask(f"{STORY} Number {i}.") for i in range(8)]
+    backend.generate(requests[:1], max_tokens=1, guide=None)
+    started = time.perf_counter()
+    backend.generate(requests, max_tokens=tokens, guide=None)
+    return backend.last_run.new_tokens / (time.perf_counter() - started)
+
+
+def _engines(
+    args, llama: LlamaCppBackend, transformers: LocalBackend | None, others: dict[str, LlamaCppBackend]
+) -> None:
+    import llama_cpp
+
+    started = time.perf_counter()
+    raw = llama_cpp.Llama(
+        model_path=str(llama.model_path),
+        n_ctx=4096,
+        n_threads=args.threads,
+        n_threads_batch=args.threads,
+        verbose=False,
+    )
+    print(f"llama_cpp.Llama load: {time.perf_counter() - started:.2f} s (the same merged GGUF)")
+    short = [Message("user", STORY)]
+    long = list(_ask(STORY).messages)
+    rows = []
+    for context, messages in (("short", short), ("system prompt", long)):
+        routes = [("llama.cpp Llama (baseline)", _raw_route(raw, llama, messages))]
+        routes.append((f"llamacpp engine ({llama.config.merge_type})", _llama_route(llama, messages)))
+        for kind, other in others.items():
+            routes.append((f"llamacpp engine ({kind})", _llama_route(other, messages)))
+        if transformers is not None:
+            routes.append(("transformers engine", _transformers_route(transformers, messages)))
+        times: dict[str, list[float]] = {name: [] for name, _ in routes}
+        for _ in range(args.reps):  # interleaved, so a change of load hits every route alike
+            for name, run in routes:
+                per_token, _ = _per_token(run, args.tokens)
+                times[name].append(per_token)
+        base = median(times[routes[0][0]])
+        for name, _ in routes:
+            per_token = median(times[name])
+            rows.append([name, context, 1 / per_token, base / per_token])
+    rows.append(["llamacpp engine, 8 answers", "system prompt", _batched(llama, args.tokens), None])
+    if transformers is not None:
+        rows.append(
+            ["transformers engine, 8 answers", "system prompt", _batched(transformers, args.tokens), None]
+        )
+    print_table(
+        ["route", "context", "tokens/s", "vs llama.cpp"], rows, formats=[None, None, ".1f", ".2f"],
+        title=f"decoding, greedy, unconstrained, {args.threads} thread(s), median of {args.reps}",
+    )  # fmt: skip
+    print(load_line("after the engines"))
+    del raw
+
+
+def _typical(backend, schema, reps: int) -> list[list]:
+    """Time to the greedy choice and to all three (guided, one batch), per typical request."""
+    rows = []
+    for text in TYPICALS:
+        firsts, totals, tokens = [], [], 0
+        for _ in range(reps):
+            requests = [_ask(text), _ask(text, 0.7), _ask(text, 0.7)]
+            done: dict[int, float] = {}
+            started = time.perf_counter()
+            answers = backend.generate(
+                requests, schema=schema, max_tokens=384,
+                on_finished=lambda row, done=done: done.setdefault(row, time.perf_counter()),
+            )  # fmt: skip
+            totals.append(time.perf_counter() - started)
+            firsts.append(done.get(0, started + totals[-1]) - started)
+            tokens = answers[0].tokens
+        rows.append([text, median(firsts), median(totals), tokens])
+    return rows
+
+
+def _evaluation(engine: str, threads: int | None) -> list:
+    from txrobot.llm.runner import RunConfig, make_backend, run_evaluation, summarize
+
+    with tempfile.TemporaryDirectory() as folder:
+        config = RunConfig(output=Path(folder) / "r.json", engine=engine, adapter=str(_adapter()))
+        backend = make_backend(config)
+        if threads is not None:
+            backend.config = dataclasses.replace(backend.config, threads=threads)
+        started = time.perf_counter()
+        result = asyncio.run(run_evaluation(config, backend))
+        seconds = time.perf_counter() - started
+    overall = summarize(result.results).overall
+    return [
+        engine,
+        overall.count,
+        seconds,
+        result.generation_seconds,
+        overall.parsability,
+        overall.mean_score,
+    ]
+
+
+def _adapter() -> Path:
+    from txrobot.llm.backends import default_adapter
+
+    adapter = default_adapter()
+    if adapter is None:
+        raise SystemExit("bench_llm: the committed adapter is missing")
+    return adapter
+
+
+_PROBE = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from txrobot.llm import Environment
+from txrobot.llm.backends import GenerationRequest, make_backend
+from txrobot.llm.choices import ChoiceSettings, chat_for
+from txrobot.llm.vocabulary import response_schema
+from txrobot.shared.locations import DEFAULT_LOCATIONS
+imported = time.perf_counter() - t0
+backend = make_backend("local", engine=sys.argv[1])
+env = Environment.of(DEFAULT_LOCATIONS)
+messages = chat_for("Go to the kitchen and say hello there.", env, ChoiceSettings())
+schema = response_schema(bounded=True, locations=env.locations)
+t = time.perf_counter(); backend._ensure_loaded(); loaded = time.perf_counter() - t
+t = time.perf_counter()
+if hasattr(backend, "prepare"):
+    backend.prepare(messages, schema)
+else:
+    backend.generate([GenerationRequest(messages, 0.0)], schema=schema, max_tokens=1)
+warm = time.perf_counter() - t
+t = time.perf_counter()
+backend.generate([GenerationRequest(messages, x) for x in (0.0, 0.7, 0.7)], schema=schema, max_tokens=384)
+first = time.perf_counter() - t
+print(json.dumps({"import": imported, "load": loaded, "warm": warm, "three": first,
+                  "total": time.perf_counter() - t0,
+                  "peak_mb": int(open("/proc/self/status").read().split("VmHWM:")[1].split()[0]) / 1024,
+                  "torch": "torch" in sys.modules}))
+"""
+
+
+def _startup(engines: list[str]) -> list[list]:
+    """A fresh process per engine: import, load, warm (the prefix restored or computed), 3 choices."""
+    rows = []
+    for engine in engines:
+        out = subprocess.run(
+            [sys.executable, "-c", _PROBE, engine], capture_output=True, text=True, check=True, timeout=900
+        )
+        data = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append([
+            engine, data["import"], data["load"], data["warm"], data["three"], data["total"],
+            data["peak_mb"], "yes" if data["torch"] else "no",
+        ])  # fmt: skip
+    return rows
+
+
+def _up(engine: str) -> list:
+    """``txrobot up --robots 2``: seconds to "language model ready" and resident memory then."""
+    with tempfile.TemporaryDirectory() as state:
+        env = {**os.environ, "TXROBOT_STATE_DIR": state, "TXROBOT_LLM_ENGINE": engine}
+        txrobot = str(Path(sys.executable).with_name("txrobot"))
+        command = [txrobot, "up", "--robots", "2", "--port", "0", "--robot-port", "0"]
+        started = time.perf_counter()
+        process = subprocess.Popen(
+            command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        ready = None
+        try:
+            assert process.stdout is not None
+            for line in process.stdout:
+                if "language model ready" in line or "could not be loaded" in line:
+                    ready = time.perf_counter() - started
+                    break
+            time.sleep(3)  # the robots settle
+            status = Path(f"/proc/{process.pid}/status").read_text()
+            memory = {k: int(v.split()[0]) / 1024 for k, v in (x.split(":", 1) for x in status.splitlines())
+                      if k in ("VmRSS", "VmHWM")}  # fmt: skip
+        finally:
+            process.send_signal(signal.SIGINT)
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+    return [engine, ready, memory.get("VmRSS"), memory.get("VmHWM")]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--max-tokens", type=int, default=96, help="tokens per answer in the speed runs")
-    parser.add_argument("--reps", type=int, default=2, help="repetitions of the three requests")
-    parser.add_argument("--skip-whitespace", action="store_true", help="skip the compact/free comparison")
+    parser.add_argument("--threads", type=int, default=2, help="threads of every engine (default 2)")
+    parser.add_argument("--tokens", type=int, default=64, help="tokens per answer in the speed runs")
+    parser.add_argument("--reps", type=int, default=3, help="repetitions (interleaved)")
+    parser.add_argument("--no-transformers", action="store_true", help="leave the transformers engine out")
     parser.add_argument(
-        "--threads", type=int, default=None, help="torch threads (1 is faster when other jobs load the CPU)"
+        "--merge-types",
+        default="Q8_0",
+        help="more adapter merges to time beside the default F16 (e.g. Q8_0,F32; '' none)",
     )
+    parser.add_argument("--eval", action="store_true", help="time the 133-item evaluation (llamacpp engine)")
+    parser.add_argument("--eval-transformers", action="store_true", help="and on the transformers engine")
+    parser.add_argument("--startup", action="store_true", help="a fresh process per engine: load, warm, RSS")
+    parser.add_argument("--up", action="store_true", help="txrobot up --robots 2: time to ready, memory")
+    parser.add_argument("--guides", action="store_true", help="the issue-5 sections (transformers guides)")
+    parser.add_argument("--max-tokens", type=int, default=96, help="--guides: tokens per answer")
+    parser.add_argument("--skip-whitespace", action="store_true", help="--guides: skip compact/free")
     args = parser.parse_args()
     print(machine_line())
+    print(load_line("start"))
+    schema = response_schema(bounded=True, locations=Environment.of(DEFAULT_LOCATIONS).locations)
+    started = time.perf_counter()
+    llama = LlamaCppBackend(LocalModelConfig(threads=args.threads))
+    llama.prepare(list(_ask("hello").messages), schema)
+    parts = ", ".join(f"{k} {v:.2f} s" for k, v in llama.load_seconds.items())
+    print(
+        f"llamacpp engine: load + warm {time.perf_counter() - started:.2f} s ({parts}; "
+        f"prefix {llama.prefix_stats}); model {llama.model_path.name if llama.model_path else '-'}"
+    )
+    transformers = None
+    if not args.no_transformers:
+        started = time.perf_counter()
+        transformers = LocalBackend(LocalModelConfig(threads=args.threads))
+        transformers._ensure_loaded()
+        print(f"transformers engine: load {time.perf_counter() - started:.1f} s")
+    others = {}
+    for kind in filter(None, args.merge_types.split(",")):
+        if kind != llama.config.merge_type:
+            kv = "f32" if kind == "F32" else "f16"
+            other = LlamaCppBackend(LocalModelConfig(threads=args.threads, merge_type=kind, kv_type=kv))
+            other.prepare(list(_ask("hello").messages), schema)
+            others[f"{kind}, KV {kv}"] = other
+    _engines(args, llama, transformers, others)
+    rows = [["llamacpp", *row] for row in _typical(llama, schema, args.reps)]
+    if transformers is not None:
+        rows += [["transformers", *row] for row in _typical(transformers, schema, 1)]
+    print_table(
+        ["engine", "request", "first choice s", "three choices s", "greedy tokens"], rows,
+        formats=[None, None, ".2f", ".2f", None], title="typical requests, guided, 3 choices in one batch",
+    )  # fmt: skip
+    print(load_line("after the typical requests"))
+    if args.eval or args.eval_transformers:
+        engines = (["llamacpp"] if args.eval else []) + (["transformers"] if args.eval_transformers else [])
+        rows = [_evaluation(engine, None) for engine in engines]  # the engines' default threads
+        print_table(
+            ["engine", "items", "wall s", "generation s", "parsable %", "mean score"], rows,
+            formats=[None, None, ".1f", ".1f", ".1f", ".3f"], title="evaluation, default runner settings",
+        )  # fmt: skip
+        print(load_line("after the evaluation"))
+    if args.startup:
+        engines = ["llamacpp"] + ([] if args.no_transformers else ["transformers"])
+        print_table(
+            ["engine", "import s", "load s", "warm s", "3 choices s", "total s", "peak MB", "torch"],
+            _startup(engines), formats=[None, ".2f", ".2f", ".2f", ".2f", ".2f", ".0f", None],
+            title="a fresh process (threads: the engine's default)",
+        )  # fmt: skip
+    if args.up:
+        engines = ["llamacpp"] + ([] if args.no_transformers else ["transformers"])
+        print_table(
+            ["engine", "to ready s", "RSS MB", "peak RSS MB"], [_up(e) for e in engines],
+            formats=[None, ".1f", ".0f", ".0f"], title="txrobot up --robots 2 (simulated Loomos)",
+        )  # fmt: skip
+    print(f"this process: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    if args.guides:
+        _issue5(args)
+    print(load_line("end"))
+
+
+def _issue5(args) -> None:
+    """The issue-5 sections on the transformers engine: guides, compiles, whitespace, prefix reuse."""
     started = time.perf_counter()
     backend = LocalBackend(LocalModelConfig(threads=args.threads))
     backend._ensure_loaded()

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs everything into .venv (idempotent): torch first (CPU build), then
-# txrobot with its development tools, then the embedded model file.
+# txrobot with its development tools, then llama-cpp-python (built from source
+# for this CPU, the embedded model's default engine), then the embedded model file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3}
@@ -11,7 +12,13 @@ PIP=(.venv/bin/python -m pip --disable-pip-version-check -q)
 # torch before anything else: a plain 'torch' requirement would pull a CUDA build.
 "${PIP[@]}" install 'torch==2.13.0'
 "${PIP[@]}" install -e '.[dev]'
+bash scripts/install-llamacpp.sh
 bash scripts/fetch-model.sh
+# the llama.cpp engine's caches (the adapter merged into a GGUF, the system prompt's state), so the
+# first 'txrobot up' is warm too; seconds when they exist
+if .venv/bin/python -c "import llama_cpp" 2>/dev/null; then
+  .venv/bin/python -m txrobot.llm.backends.llamacpp || echo "setup.sh: warning: the llama.cpp warm-up failed" >&2
+fi
 # apt_install WHAT_SKIPS PACKAGE...: Debian packages as root or with sudo; a warning (not a failure)
 # when neither works, naming the tests that will skip.
 apt_install() {

@@ -44,6 +44,12 @@ def add_eval_command(commands: argparse._SubParsersAction) -> None:
 def _add_run(actions: argparse._SubParsersAction) -> None:
     run = actions.add_parser("run", help="run a backend over the set (resumes an existing --out)")
     run.add_argument("--backend", choices=("local", "openai"), default="local", help="default local")
+    run.add_argument(
+        "--engine",
+        choices=("llamacpp", "transformers"),
+        default=None,
+        help="local: what runs the model (default llamacpp where installed; TXROBOT_LLM_ENGINE overrides)",
+    )
     run.add_argument("--model", default=None, help="local: GGUF file or HF folder; openai: model name")
     run.add_argument("--base-url", default=None, help="openai: server URL, e.g. http://127.0.0.1:8000/v1")
     run.add_argument(
@@ -99,11 +105,13 @@ def run_eval_command(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from txrobot.llm.backends import default_engine
     from txrobot.llm.runner import RunConfig, make_backend, select_items, summarize
 
     config = RunConfig(
         output=Path(args.out),
         backend=args.backend,
+        engine=args.engine or default_engine(),
         model=args.model,
         base_url=args.base_url,
         adapter=_adapter(args),

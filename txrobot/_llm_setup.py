@@ -16,10 +16,12 @@ if TYPE_CHECKING:
     from txrobot.llm.backends import Backend
     from txrobot.services.llm import LLMService
 
-__all__ = ["LLM_CHOICES", "add_llm_arguments", "backend_of", "warm_up"]
+__all__ = ["LLM_CHOICES", "LLM_ENGINES", "add_llm_arguments", "backend_of", "warm_up"]
 
 #: ``--llm``: a backend name of :func:`txrobot.llm.backends.make_backend`, or none.
 LLM_CHOICES = ("local", "openai", "none")
+#: ``--llm-engine``: the local backend's engines (``txrobot.llm.backends.ENGINES``; not imported for --help).
+LLM_ENGINES = ("llamacpp", "transformers")
 
 
 def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,6 +37,12 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         help="model name (openai) or a .gguf file / Hugging Face folder (local; default: the embedded one)",
     )
     parser.add_argument("--adapter", default=env("TXROBOT_ADAPTER"), help="LoRA adapter folder (local)")
+    parser.add_argument(
+        "--llm-engine",
+        choices=LLM_ENGINES,
+        default=env("TXROBOT_LLM_ENGINE") or None,
+        help="what runs the local model: llamacpp (default where installed) or transformers",
+    )
 
 
 def backend_of(args: argparse.Namespace) -> Backend | None:
@@ -47,27 +55,38 @@ def backend_of(args: argparse.Namespace) -> Backend | None:
         raise SystemExit("txrobot up: --llm openai needs --llm-url and --llm-model")
     if args.llm == "openai":
         return make_backend("openai", model=args.llm_model, base_url=args.llm_url)
-    return make_backend("local", model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE)
+    engine = getattr(args, "llm_engine", None)
+    return make_backend(
+        "local", model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE, engine=engine
+    )
 
 
 async def warm_up(service: LLMService) -> None:
-    """Load a local model and compute the system prompt's prefix, so the first request is quick."""
-    from txrobot.llm.backends import LocalBackend
+    """Load a local model and compute (or restore) the system prompt's prefix, so the first request is quick.
+
+    The llama.cpp engine restores the prefix from its cache on disk and compiles the guide; the
+    transformers engine computes the prefix with a one-token answer. Other backends need nothing.
+    """
     from txrobot.llm.choices import chat_for
     from txrobot.llm.vocabulary import response_schema
 
     backend = service.backend
-    if not isinstance(backend, LocalBackend):
+    load = getattr(backend, "load", None)
+    if load is None:
         return
     started = time.perf_counter()
     try:
-        await backend.load()
+        await load()
         environment = service.environment()
         messages = chat_for("hello", environment, service.config.choices)
         schema = response_schema(bounded=True, locations=environment.locations)
-        await backend.complete(list(messages), max_tokens=1, schema=schema)
+        warm = getattr(backend, "warm", None)
+        if warm is not None:
+            await warm(list(messages), schema)
+        else:
+            await backend.complete(list(messages), max_tokens=1, schema=schema)
     except Exception as exc:  # the API still serves; requests will report the failure
         print(f"txrobot up: the language model could not be loaded: {exc}", flush=True)
         return
     with contextlib.suppress(Exception):
-        print(f"txrobot up: language model ready ({time.perf_counter() - started:.0f} s)", flush=True)
+        print(f"txrobot up: language model ready ({time.perf_counter() - started:.1f} s)", flush=True)

@@ -2,7 +2,7 @@
 
 The names are imported on first use, so that importing the interface
 (:mod:`.base`) loads neither torch nor transformers: only the backend that
-is used pulls its libraries in.
+is used pulls its libraries in (the llama.cpp engine never imports torch).
 """
 
 from typing import TYPE_CHECKING
@@ -12,9 +12,11 @@ from txrobot.shared._lazy import lazy_exports
 if TYPE_CHECKING:
     from ._default_adapter import DEFAULT_ADAPTER, default_adapter
     from ._guides import GUIDES
+    from ._results import Generation, RunStats
     from .base import Backend, GenerationRequest, Message
-    from .factory import BACKENDS, DEFAULT_ADAPTER_CHOICE, local_config, make_backend
-    from .local import Generation, LocalBackend, RunStats
+    from .factory import BACKENDS, DEFAULT_ADAPTER_CHOICE, ENGINES, default_engine, local_config, make_backend
+    from .llamacpp import LlamaCppBackend
+    from .local import LocalBackend
     from .local_config import EMBEDDED_GGUF, EMBEDDED_MODEL_DIR, LocalModelConfig, model_location
     from .openai_compatible import OpenAICompatibleBackend
 
@@ -24,16 +26,19 @@ __all__ = [
     "DEFAULT_ADAPTER_CHOICE",
     "EMBEDDED_GGUF",
     "EMBEDDED_MODEL_DIR",
+    "ENGINES",
     "GUIDES",
     "Backend",
     "Generation",
     "GenerationRequest",
+    "LlamaCppBackend",
     "LocalBackend",
     "LocalModelConfig",
     "Message",
     "OpenAICompatibleBackend",
     "RunStats",
     "default_adapter",
+    "default_engine",
     "local_config",
     "make_backend",
     "model_location",
@@ -45,8 +50,17 @@ lazy_exports(
         "._default_adapter": ("DEFAULT_ADAPTER", "default_adapter"),
         "._guides": ("GUIDES",),
         ".base": ("Backend", "GenerationRequest", "Message"),
-        ".factory": ("BACKENDS", "DEFAULT_ADAPTER_CHOICE", "local_config", "make_backend"),
-        ".local": ("Generation", "LocalBackend", "RunStats"),
+        "._results": ("Generation", "RunStats"),
+        ".factory": (
+            "BACKENDS",
+            "DEFAULT_ADAPTER_CHOICE",
+            "ENGINES",
+            "default_engine",
+            "local_config",
+            "make_backend",
+        ),
+        ".llamacpp": ("LlamaCppBackend",),
+        ".local": ("LocalBackend",),
         ".local_config": ("EMBEDDED_GGUF", "EMBEDDED_MODEL_DIR", "LocalModelConfig", "model_location"),
         ".openai_compatible": ("OpenAICompatibleBackend",),
     },

@@ -1,10 +1,14 @@
 """Loading a local model and tokenizer: GGUF or Hugging Face folder, optional LoRA adapter.
 
-Only local files are read (``local_files_only``): nothing comes from a model hub.
+Only local files are read (``local_files_only``, and ``HF_HUB_OFFLINE`` /
+``TRANSFORMERS_OFFLINE`` set before the libraries load, so peft does not look
+the adapter's base model up on the hub either): nothing comes from a model
+hub, and a machine without a resolver does not wait on DNS.
 """
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 from ..exceptions import BackendError
@@ -16,6 +20,8 @@ __all__ = ["load_model"]
 def load_model(config: LocalModelConfig) -> tuple[Any, Any]:
     """The model (eval mode, float32) and tokenizer that ``config`` names."""
     _check_files(config)
+    for name in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE"):
+        os.environ.setdefault(name, "1")  # read by huggingface_hub when it is first imported
     import torch
     import transformers
     from transformers import AutoModelForCausalLM, AutoTokenizer

@@ -11,10 +11,13 @@ from .base import Backend
 if TYPE_CHECKING:
     from .local_config import LocalModelConfig
 
-__all__ = ["BACKENDS", "DEFAULT_ADAPTER_CHOICE", "local_config", "make_backend"]
+__all__ = ["BACKENDS", "DEFAULT_ADAPTER_CHOICE", "ENGINES", "default_engine", "local_config", "make_backend"]
 
 #: The backend names: the local model in process, or an OpenAI-compatible server.
 BACKENDS = ("local", "openai")
+
+#: The local backend's engines: llama.cpp (the default where ``llama_cpp`` is installed) or transformers.
+ENGINES = ("llamacpp", "transformers")
 
 #: ``adapter=`` value meaning the embedded model's committed adapter (the local backend's default).
 DEFAULT_ADAPTER_CHOICE = "default"
@@ -32,10 +35,11 @@ def make_backend(
     """A new backend named ``name`` (a local model loads on first use, so this is quick).
 
     ``local``: a GGUF file or Hugging Face folder (default: the embedded SmolLM2-135M), a LoRA
-    ``adapter`` folder (``"default"``: the embedded model's committed one; ``None``: none), and
-    further :class:`~txrobot.llm.backends.LocalModelConfig` fields as keywords (``guide``,
-    ``max_batch``, ...). ``openai``: ``base_url`` and ``model`` (the model's name) are required;
-    ``api_key`` defaults to ``$OPENAI_API_KEY``.
+    ``adapter`` folder (``"default"``: the embedded model's committed one; ``None``: none), the
+    ``engine`` (``"llamacpp"`` or ``"transformers"``; None: :func:`default_engine`), and further
+    :class:`~txrobot.llm.backends.LocalModelConfig` fields as keywords (``guide``, ``max_batch``,
+    ...). An unknown engine is a ValueError. ``openai``: ``base_url`` and ``model`` (the model's
+    name) are required; ``api_key`` defaults to ``$OPENAI_API_KEY``.
     """
     if name == "openai":
         return _openai(model, base_url, api_key, local)
@@ -55,9 +59,25 @@ def _openai(model: str | Path | None, base_url: str | None, api_key: str | None,
 
 
 def _local(model: str | Path | None, adapter: str | Path | None, options: dict[str, Any]) -> Backend:
-    from .local import LocalBackend
+    config = local_config(model=model, adapter=adapter, **options)
+    if config.engine == "transformers":
+        from .local import LocalBackend
 
-    return LocalBackend(local_config(model=model, adapter=adapter, **options))
+        return LocalBackend(config)
+    from .llamacpp import LlamaCppBackend
+
+    return LlamaCppBackend(config)
+
+
+def default_engine() -> str:
+    """``$TXROBOT_LLM_ENGINE``, else llamacpp where the ``llama_cpp`` binding is installed, else
+    transformers."""
+    chosen = os.environ.get("TXROBOT_LLM_ENGINE", "").strip()
+    if chosen:
+        return chosen
+    import importlib.util
+
+    return "llamacpp" if importlib.util.find_spec("llama_cpp") is not None else "transformers"
 
 
 def local_config(
@@ -66,6 +86,10 @@ def local_config(
     """The local backend's settings, with the same meaning of ``model`` and ``adapter`` as above."""
     from .local_config import LocalModelConfig, model_location
 
+    engine = options.pop("engine", None) or default_engine()
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})")
+    options["engine"] = engine
     if adapter != DEFAULT_ADAPTER_CHOICE:
         options["adapter"] = Path(adapter) if adapter else None
     if model:

@@ -9,12 +9,9 @@ thread, one batch at a time.
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 from ..exceptions import BackendError
@@ -22,41 +19,13 @@ from ._chat import render_prompt
 from ._decoding import Row, decode, prefill
 from ._guides import GuideCache
 from ._loading import load_model
+from ._offload import offload as _offload
 from ._prefixes import PrefixCache
+from ._results import Generation, RunStats
 from .base import Backend, GenerationRequest, Message
 from .local_config import LocalModelConfig
 
 __all__ = ["Generation", "LocalBackend", "RunStats"]
-
-
-@dataclass(frozen=True)
-class Generation:
-    """One generated answer."""
-
-    text: str
-    """The answer."""
-    tokens: int
-    """New tokens it took."""
-    finished: bool
-    """False when it stopped at the token limit (and is probably truncated)."""
-
-
-@dataclass
-class RunStats:
-    """Where the time of the last :meth:`LocalBackend.generate` call went."""
-
-    prefix_seconds: float = 0.0
-    """Computing system-prompt prefixes (0 when every prefix was reused)."""
-    decode_seconds: float = 0.0
-    """Prefilling the suffixes and decoding."""
-    guide_seconds: float = 0.0
-    """Building guided-generation processors (schema compiles)."""
-    new_tokens: int = 0
-    """Tokens generated over all rows."""
-    steps: int = 0
-    """Forward passes after the prefills, over all batches."""
-    batches: list[int] = field(default_factory=list)
-    """The size of each batch decoded."""
 
 
 class LocalBackend(Backend):
@@ -239,24 +208,3 @@ def _group_by_prefix(
         rendered = render_prompt(tokenizer, request.messages)
         groups.setdefault(rendered.prefix, []).append((index, rendered.rest, request.temperature))
     return groups
-
-
-async def _offload(work: Callable[[], Any]) -> Any:
-    """Run ``work`` in a daemon thread: a model load or a long generation must not hold up exit."""
-    loop = asyncio.get_running_loop()
-    future: asyncio.Future = loop.create_future()
-
-    def deliver(setter: Callable[[Any], None], value: Any) -> None:
-        if not future.done():
-            setter(value)
-
-    def run() -> None:
-        try:
-            outcome = (future.set_result, work())
-        except BaseException as exc:
-            outcome = (future.set_exception, exc)
-        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile: nobody waits
-            loop.call_soon_threadsafe(deliver, *outcome)
-
-    threading.Thread(target=run, name="txrobot-llm", daemon=True).start()
-    return await future

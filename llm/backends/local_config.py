@@ -9,7 +9,14 @@ from pathlib import Path
 from ._default_adapter import default_adapter
 from ._guides import GUIDES
 
-__all__ = ["EMBEDDED_GGUF", "EMBEDDED_MODEL_DIR", "LocalModelConfig", "model_location"]
+__all__ = ["ENGINES", "EMBEDDED_GGUF", "EMBEDDED_MODEL_DIR", "LocalModelConfig", "model_location"]
+
+#: The local backend's engines: llama.cpp in process (the factory's default), or Hugging Face transformers.
+ENGINES = ("llamacpp", "transformers")
+#: Types a LoRA adapter merged for llama.cpp is written in (see ``_merge.py``).
+MERGE_TYPES = ("Q8_0", "F16", "F32")
+#: Types of llama.cpp's KV cache.
+KV_TYPES = ("f16", "f32", "q8_0")
 
 #: Where ``scripts/fetch-model.sh`` puts the embedded model: the repository's models/ folder.
 EMBEDDED_MODEL_DIR = Path(__file__).resolve().parents[2] / "models"
@@ -40,6 +47,22 @@ class LocalModelConfig:
     """Most sequences decoded together; larger batches are split."""
     prefix_cache_size: int = 4
     """How many computed system-prompt prefixes are kept for reuse (0 disables reuse)."""
+    engine: str = "llamacpp"
+    """What runs the model: "llamacpp" (llama.cpp in process, GGUF only) or "transformers"; the
+    backend factory picks the backend class by it."""
+    context: int = 6144
+    """llamacpp: the context in tokens, shared by the prefix and every answer decoded with it."""
+    merge_type: str = "F16"
+    """llamacpp: the type the adapter's target tensors are written in when it is merged: F16 (the
+    default: greedy answers as the transformers engine's on 132 of the 133 evaluation items), Q8_0
+    (faster, 112 of 133), F32 (also the embeddings)."""
+    flash_attn: bool = False
+    """llamacpp: flash attention."""
+    kv_type: str = "f16"
+    """llamacpp: the KV cache's type: f16, f32, or q8_0 (q8_0 needs ``flash_attn``)."""
+    cache_dir: Path | None = None
+    """llamacpp: where merged models and prefix states are kept; None: ``$TXROBOT_LLM_CACHE``, else a
+    ``.cache`` folder beside the model, else ``$TXROBOT_STATE_DIR/llm-cache``."""
 
     def __post_init__(self) -> None:
         if self.adapter is _EMBEDDED_DEFAULT:
@@ -51,6 +74,14 @@ class LocalModelConfig:
             raise ValueError(f"whitespace must be 'compact' or 'free', got {self.whitespace!r}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"unknown engine {self.engine!r}; choose one of {', '.join(ENGINES)}")
+        if self.merge_type not in MERGE_TYPES:
+            raise ValueError(f"merge_type must be one of {', '.join(MERGE_TYPES)}, got {self.merge_type!r}")
+        if self.kv_type not in KV_TYPES:
+            raise ValueError(f"kv_type must be one of {', '.join(KV_TYPES)}, got {self.kv_type!r}")
+        if self.context < 256:
+            raise ValueError(f"context must be at least 256 tokens, got {self.context}")
         if self.max_batch < 1 or self.prefix_cache_size < 0:
             raise ValueError("max_batch must be >= 1 and prefix_cache_size >= 0")
 

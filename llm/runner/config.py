@@ -2,23 +2,26 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..backends import BACKENDS, GUIDES
+from ..backends import BACKENDS, ENGINES, GUIDES, default_engine
 from ..prompts import PROMPTS
 
-__all__ = ["BACKENDS", "IDENTITY_FIELDS", "RunConfig"]
+__all__ = ["BACKENDS", "IDENTITY_FIELDS", "LEGACY_IDENTITY", "RunConfig"]
 
 
 #: The fields that decide what an answer is; a result file only resumes under the same values.
 #: ``limit``, ``batch`` and ``output`` are not among them: raising the limit extends a run,
 #: and the batch size only changes how fast greedy answers come.
 IDENTITY_FIELDS = (
-    "backend", "model", "base_url", "adapter", "guided", "guide", "prompt", "max_tokens",
+    "backend", "engine", "model", "base_url", "adapter", "guided", "guide", "prompt", "max_tokens",
     "categories", "subcategories", "ids",
 )  # fmt: skip
+
+#: What a result file written before a field existed meant by it (every earlier local run used transformers).
+LEGACY_IDENTITY = {"engine": "transformers"}
 
 
 @dataclass(frozen=True)
@@ -29,6 +32,9 @@ class RunConfig:
     """The JSON result file; rewritten atomically after every batch, resumed if it exists."""
     backend: str = "local"
     """"local" (the embedded model, or ``model``: a GGUF file or HF folder) or "openai" (a server)."""
+    engine: str = field(default_factory=default_engine)
+    """local: what runs the model, "llamacpp" or "transformers" (default: llamacpp where the binding is
+    installed, ``TXROBOT_LLM_ENGINE`` overrides; openai: recorded, unused)."""
     model: str | None = None
     """local: a model folder (default: the embedded SmolLM2-135M); openai: the model name (required)."""
     base_url: str | None = None
@@ -61,6 +67,7 @@ class RunConfig:
         _check(self.backend in BACKENDS, "backend", self.backend, f"one of {', '.join(BACKENDS)}")
         _check(self.prompt in PROMPTS, "prompt", self.prompt, f"one of {', '.join(PROMPTS)}")
         _check(self.guide in GUIDES, "guide", self.guide, f"one of {', '.join(GUIDES)}")
+        _check(self.engine in ENGINES, "engine", self.engine, f"one of {', '.join(ENGINES)}")
         _check(1 <= self.max_tokens <= 4096, "max_tokens", self.max_tokens, "within 1..4096")
         _check(1 <= self.batch <= 256, "batch", self.batch, "within 1..256")
         _check(self.limit is None or self.limit >= 1, "limit", self.limit, "at least 1")

@@ -31,7 +31,13 @@ def local_model_config(config: RunConfig) -> LocalModelConfig:
 def _local_options(config: RunConfig) -> dict[str, Any]:
     # RunConfig.adapter None means the untuned model (the CLI resolves the default adapter itself)
     guide = config.guide if config.guided else None
-    return {"model": config.model, "adapter": config.adapter, "guide": guide, "max_batch": config.batch}
+    return {
+        "model": config.model,
+        "adapter": config.adapter,
+        "guide": guide,
+        "max_batch": config.batch,
+        "engine": config.engine,
+    }
 
 
 def schema_for(config: RunConfig) -> dict[str, Any] | None:

@@ -21,7 +21,7 @@ from ..backends import Backend, GenerationRequest
 from ..choices import ChoiceSettings, chat_for
 from ..evalset import EvalItem
 from ..parsing import Environment
-from .config import RunConfig
+from .config import LEGACY_IDENTITY, RunConfig
 from .exceptions import ConfigMismatch, GenerationFailed
 from .factory import schema_digest, schema_for
 from .results import ResultFile, load_results
@@ -113,11 +113,8 @@ async def _run_batch(config: RunConfig, backend: Backend, batch: list[EvalItem],
 
 def _check_same_run(existing: ResultFile, config: RunConfig, digest: str, schema: str | None) -> None:
     now = config.identity()
-    differences = {
-        name: (existing.config.get(name), value)
-        for name, value in now.items()
-        if existing.config.get(name) != value
-    }
+    before = {name: existing.config.get(name, LEGACY_IDENTITY.get(name)) for name in now}
+    differences = {name: (before[name], value) for name, value in now.items() if before[name] != value}
     if existing.evalset_sha256 != digest:
         differences["evalset_sha256"] = (existing.evalset_sha256, digest)
     # files from before the digest was recorded hold None; they are adopted rather than refused

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Builds and installs llama-cpp-python (the local model's default engine) into .venv from its
+# PyPI source (idempotent: nothing happens when that version is already importable).
+#
+# The build flags follow this CPU's /proc/cpuinfo: llama.cpp's default native build
+# (-DGGML_NATIVE=ON: AMX int8 and weight repacking) crashes with a segmentation fault on any
+# evaluation of more than one token on the AVX-512/AMX CPUs this project runs on, so x86 builds
+# name each instruction set instead, AVX-512 only where the CPU has it and never AMX.
+# TXROBOT_LLAMA_CMAKE_ARGS replaces the chosen flags. Takes ~4-6 minutes on 2 cores.
+# --print-flags: print the flags this CPU gets and exit.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VERSION=0.3.36
+PY=.venv/bin/python
+has() { grep -qw "$1" /proc/cpuinfo 2>/dev/null; }
+cmake_args() {
+  if [ -n "${TXROBOT_LLAMA_CMAKE_ARGS:-}" ]; then
+    echo "$TXROBOT_LLAMA_CMAKE_ARGS"
+    return
+  fi
+  case "$(uname -m)" in
+    x86_64 | amd64) ;;
+    *) echo "-DGGML_NATIVE=ON"; return ;;
+  esac
+  local args="-DGGML_NATIVE=OFF -DGGML_AMX_INT8=OFF"
+  local flag
+  for flag in avx:AVX avx2:AVX2 fma:FMA f16c:F16C; do
+    if has "${flag%%:*}"; then args+=" -DGGML_${flag#*:}=ON"; else args+=" -DGGML_${flag#*:}=OFF"; fi
+  done
+  if has avx512f && has avx512bw && has avx512vl && has avx512dq && has avx512cd; then
+    args+=" -DGGML_AVX512=ON"
+    if has avx512_vnni; then args+=" -DGGML_AVX512_VNNI=ON"; else args+=" -DGGML_AVX512_VNNI=OFF"; fi
+  else
+    args+=" -DGGML_AVX512=OFF -DGGML_AVX512_VNNI=OFF"
+  fi
+  echo "$args"
+}
+if [ "${1:-}" = "--print-flags" ]; then
+  cmake_args
+  exit 0
+fi
+if "$PY" -c "import sys, llama_cpp; sys.exit(llama_cpp.__version__ != '$VERSION')" 2>/dev/null; then
+  exit 0
+fi
+if ! command -v c++ >/dev/null && ! command -v g++ >/dev/null; then
+  echo "install-llamacpp.sh: no C++ compiler (apt-get install g++ cmake); the local model falls back to" \
+    "the transformers engine" >&2
+  exit 0
+fi
+ARGS=$(cmake_args)
+echo "install-llamacpp.sh: building llama-cpp-python $VERSION with CMAKE_ARGS=\"$ARGS\" (a few minutes)" >&2
+started=$(date +%s)
+# --no-cache-dir: a wheel cached from a build with other flags must not be reused
+CMAKE_ARGS="$ARGS" CMAKE_BUILD_PARALLEL_LEVEL="$(nproc 2>/dev/null || echo 2)" \
+  "$PY" -m pip --disable-pip-version-check -q install --no-cache-dir "llama-cpp-python==$VERSION"
+echo "install-llamacpp.sh: built in $(($(date +%s) - started)) s" >&2
