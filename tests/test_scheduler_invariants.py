@@ -214,6 +214,9 @@ class SchedulerMachine(AsyncMachine):
 
     def call_refused(self, coro: Coroutine[Any, Any, Any], match: str) -> None:
         """A refused call raises InvalidTransition and changes nothing."""
+        # Let cleanups already under way (an abort's lease frees) finish first, so that only the
+        # refused call itself can change what is observed (CI saw a free land between the snapshots).
+        self.run(spin())
         before = self.run(self.observe())
         with pytest.raises(InvalidTransition, match=match):
             self.run(coro)

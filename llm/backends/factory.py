@@ -70,14 +70,14 @@ def _local(model: str | Path | None, adapter: str | Path | None, options: dict[s
 
 
 def default_engine() -> str:
-    """``$TXROBOT_LLM_ENGINE``, else llamacpp where the ``llama_cpp`` binding is installed, else
-    transformers."""
-    chosen = os.environ.get("TXROBOT_LLM_ENGINE", "").strip()
-    if chosen:
-        return chosen
-    import importlib.util
+    """``$TXROBOT_LLM_ENGINE``, else transformers.
 
-    return "llamacpp" if importlib.util.find_spec("llama_cpp") is not None else "transformers"
+    llama.cpp is faster (docs/benchmarks.md) but not yet the default: a ``txrobot up`` stopped while
+    it computes the system prompt's state on a cold cache waits for that computation (up to ~15 s),
+    so it is chosen by name (``--llm-engine llamacpp`` or ``TXROBOT_LLM_ENGINE=llamacpp``) until
+    that shutdown path is fixed.
+    """
+    return os.environ.get("TXROBOT_LLM_ENGINE", "").strip() or "transformers"
 
 
 def local_config(

@@ -456,7 +456,10 @@ def warm_default() -> str:
 
     started = time.perf_counter()
     backend = make_backend("local", engine="llamacpp")
-    assert isinstance(backend, LlamaCppBackend)
+    # Run as ``python -m``, this module is __main__: compare with the class the factory imported.
+    from txrobot.llm.backends.llamacpp import LlamaCppBackend as _Engine
+
+    assert isinstance(backend, _Engine), type(backend)
     environment = Environment.of(DEFAULT_LOCATIONS)
     messages = chat_for("hello", environment, ChoiceSettings())
     backend.prepare(messages, response_schema(bounded=True, locations=environment.locations))
