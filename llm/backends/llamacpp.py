@@ -35,9 +35,9 @@ import numpy as np
 
 from ..exceptions import BackendError
 from ._chat import render_prompt
-from ._offload import offload
+from ._offload import ThreadedBackend, offload
 from ._results import Generation, RunStats
-from .base import Backend, GenerationRequest, Message
+from .base import GenerationRequest, Message
 from .local_config import LocalModelConfig
 
 __all__ = ["LlamaCppBackend", "cache_dir_for"]
@@ -48,7 +48,7 @@ _STATE_VERSION = 1
 _PROMPT_CHUNK = 256
 
 
-class LlamaCppBackend(Backend):
+class LlamaCppBackend(ThreadedBackend):
     """Generates with llama.cpp; loads the model on first use (or :meth:`load`)."""
 
     def __init__(self, config: LocalModelConfig | None = None) -> None:
@@ -96,27 +96,6 @@ class LlamaCppBackend(Backend):
             self._ensure_prefix(prefix)
             if schema is not None and self._guide_name(True) is not None:
                 self._guides.matcher(schema, self.config.whitespace)
-
-    async def complete(
-        self,
-        messages: list[Message],
-        *,
-        temperature: float = 0.0,
-        max_tokens: int = 512,
-        schema: dict[str, Any] | None = None,
-    ) -> str:
-        request = GenerationRequest(tuple(messages), temperature)
-        return (await self.complete_many([request], max_tokens=max_tokens, schema=schema))[0]
-
-    async def complete_many(
-        self,
-        requests: Sequence[GenerationRequest],
-        *,
-        max_tokens: int = 512,
-        schema: dict[str, Any] | None = None,
-    ) -> list[str]:
-        generations = await offload(lambda: self.generate(requests, max_tokens=max_tokens, schema=schema))
-        return [generation.text for generation in generations]
 
     def generate(
         self,

@@ -19,16 +19,17 @@ from ._chat import render_prompt
 from ._decoding import Row, decode, prefill
 from ._guides import GuideCache
 from ._loading import load_model
+from ._offload import ThreadedBackend
 from ._offload import offload as _offload
 from ._prefixes import PrefixCache
 from ._results import Generation, RunStats
-from .base import Backend, GenerationRequest, Message
+from .base import GenerationRequest
 from .local_config import LocalModelConfig
 
 __all__ = ["Generation", "LocalBackend", "RunStats"]
 
 
-class LocalBackend(Backend):
+class LocalBackend(ThreadedBackend):
     """Generates with a local model; loads it on first use (or :meth:`load`)."""
 
     def __init__(self, config: LocalModelConfig | None = None) -> None:
@@ -61,27 +62,6 @@ class LocalBackend(Backend):
     async def load(self) -> None:
         """Load the model now, in a worker thread."""
         await _offload(self._ensure_loaded)
-
-    async def complete(
-        self,
-        messages: list[Message],
-        *,
-        temperature: float = 0.0,
-        max_tokens: int = 512,
-        schema: dict[str, Any] | None = None,
-    ) -> str:
-        request = GenerationRequest(tuple(messages), temperature)
-        return (await self.complete_many([request], max_tokens=max_tokens, schema=schema))[0]
-
-    async def complete_many(
-        self,
-        requests: Sequence[GenerationRequest],
-        *,
-        max_tokens: int = 512,
-        schema: dict[str, Any] | None = None,
-    ) -> list[str]:
-        generations = await _offload(lambda: self.generate(requests, max_tokens=max_tokens, schema=schema))
-        return [generation.text for generation in generations]
 
     def generate(
         self,
