@@ -11,6 +11,11 @@
 #   python3 -c 'import json, secrets; print(json.dumps({r: secrets.token_urlsafe(32) for r in ("loomo-1", "loomo-2")}))' > robot-secrets.json
 #
 # (or TXROBOT_ROBOT_SECRETS_FILE=PATH); see docs/deployment.md.
+#
+# Database: the gateway keeps its state in the postgres service's database
+# (TXROBOT_DATABASE_URL). Its password is TXROBOT_DB_PASSWORD, default
+# `txrobot`: set your own in the environment or .env before the first start
+# (postgres sets it once, when it creates the volume).
 
 x-txrobot-image: &txrobot-image
   # One image for all three services: the gateway by default, `txrobot node`
@@ -27,8 +32,13 @@ services:
       TXROBOT_TOKEN: ${TXROBOT_TOKEN:-}
       # The robots' secrets ({robot: secret}); the robot port refuses nodes without a valid one.
       TXROBOT_ROBOT_SECRETS: /run/secrets/robot-secrets
+      # The store (transactions, triggers, parameters) in the postgres service's database.
+      TXROBOT_DATABASE_URL: postgresql://txrobot:${TXROBOT_DB_PASSWORD:-txrobot}@postgres:5432/txrobot
     secrets:
       - robot-secrets
+    depends_on:
+      postgres:
+        condition: service_healthy
     ports:
       # REST API and websocket; e.g. TXROBOT_API_PUBLISH=127.0.0.1:8765 for this host only.
       - "${TXROBOT_API_PUBLISH:-8765}:8765"
@@ -95,8 +105,28 @@ services:
     healthcheck: *node-healthcheck
     restart: unless-stopped
 
+  postgres:
+    image: postgres:18
+    environment:
+      POSTGRES_USER: txrobot
+      POSTGRES_DB: txrobot
+      # Default `txrobot`; set TXROBOT_DB_PASSWORD before the first start (see the top of this file).
+      POSTGRES_PASSWORD: ${TXROBOT_DB_PASSWORD:-txrobot}
+    volumes:
+      # postgres:18 keeps its data under /var/lib/postgresql/18/docker, so the volume mounts one level up.
+      - txrobot-db:/var/lib/postgresql
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "txrobot", "-d", "txrobot"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+      start_period: 10s
+    # Not published: only the gateway reaches it, on the compose network.
+    restart: unless-stopped
+
 volumes:
   txrobot-state:
+  txrobot-db:
 
 secrets:
   robot-secrets:

@@ -3,7 +3,8 @@
 Run from the repository root::
 
     .venv/bin/python benchmarks/bench_gateway_heartbeats.py            # full run (about 2.5 minutes)
-    .venv/bin/python benchmarks/bench_gateway_heartbeats.py --quick    # smoke run (about 10 s)
+    .venv/bin/python benchmarks/bench_gateway_heartbeats.py --quick    # smoke run (about 25 s)
+    .venv/bin/python benchmarks/bench_gateway_heartbeats.py --beat-budget 0 --cost-rounds 7   # cost only
 
 The txrobot gateway and the bare baseline run in fresh spawned processes
 (see ``_gateway.py``); this process is only the load generator.
@@ -35,6 +36,14 @@ clock) for one more heartbeat step at the first failing R x H, and the hot
 spots are printed. The machine is shared and noisy (the load average is
 printed): read ratios, not absolute numbers. All traffic is on 127.0.0.1
 with bounded counts and durations. This script never asserts a timing.
+
+Then the cost per beat, which a loaded machine disturbs less than the ramp's
+capacity: ``--cost-rounds`` rounds at one fixed ``--cost-step`` R x H, the two
+servers alternating in each round; each server's step is preceded by an
+unmeasured warm step (its robots went offline while the other server beat,
+and the first beats bring them back online), and its server CPU per
+processed beat (µs) is recorded. Medians over the rounds and their ratio
+(bare / txrobot: the capacity ratio this cost alone predicts) are printed.
 """
 
 from __future__ import annotations
@@ -50,7 +59,7 @@ import _gateway
 from _fleet import Fleet, StepResult, beat_step, write_secrets
 from _gateway import ServerProcess
 from _hotspots import HotSpots, print_hot_spots
-from _stats import TIMES, Cell, percentile, print_table
+from _stats import TIMES, Cell, nanmedian, percentile, print_table
 
 Registration = tuple[str, int, int, float]
 """(server, robots before, robots after, seconds the registration took)."""
@@ -283,6 +292,41 @@ def _print_capacity(summary: list[list[Cell]], best: dict[str, StepResult | None
     )
 
 
+async def cost_rounds(args: argparse.Namespace, tx: ServerProcess, bare: ServerProcess) -> None:
+    """Server CPU µs per beat at ``--cost-step``, servers alternating, medians over ``--cost-rounds``."""
+    robots, hz = args.cost_step
+    rng = random.Random(args.seed)
+    fleets = {server.kind: Fleet(server, args.register_concurrency) for server in (bare, tx)}
+    costs: dict[str, list[float]] = {kind: [] for kind in fleets}
+    rows: list[list[Cell]] = []
+    try:
+        for fleet in fleets.values():
+            await fleet.grow(robots)
+        for round_ in range(args.cost_rounds):
+            for kind, fleet in fleets.items():
+                await beat_step(fleet, robots, hz, args.cost_warmup, 0.5, rng)  # back online, unmeasured
+                result = await beat_step(fleet, robots, hz, 0.5, args.beat_seconds, rng)
+                cost = 1e4 * result.server_cpu / result.achieved if result.achieved else math.nan
+                costs[kind].append(cost)
+                rows.append([round_ + 1, kind, result.achieved, result.server_cpu, cost, result.lag_p99])
+    finally:
+        for fleet in fleets.values():
+            await fleet.close()
+    medians = {kind: nanmedian(values) for kind, values in costs.items()}
+    title = (
+        f"Cost per beat at {robots} robots x {hz:.3g} Hz ({args.cost_rounds} rounds, servers alternating; "
+        f"{args.beat_seconds:g} s measured after a {args.cost_warmup:g} s warm step): median server CPU "
+        f"per beat txrobot {medians['txrobot']:.1f} µs, bare {medians['bare']:.1f} µs, "
+        f"bare/txrobot = {medians['bare'] / medians['txrobot']:.2f}{TIMES}"
+    )
+    print_table(
+        ["round", "server", "beats/s", "srv CPU %", "CPU µs/beat", "lag p99 ms"],
+        rows,
+        title=title,
+        formats=[None, None, ",.0f", ".0f", ".1f", ".1f"],
+    )
+
+
 async def bench_beats(args: argparse.Namespace, tx: ServerProcess, bare: ServerProcess) -> None:
     # The bare server goes first: once its ramp ends, the gateway would take the idle robots offline
     # after the timeout (a burst of events) while the other server is being measured.
@@ -296,6 +340,8 @@ async def bench_beats(args: argparse.Namespace, tx: ServerProcess, bare: ServerP
     _print_capacity(summary, best)
     for title, rows in hot_spots:
         print_hot_spots(rows, title)
+    if args.cost_rounds:
+        await cost_rounds(args, tx, bare)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -316,6 +362,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--register-concurrency", type=int, default=32, help="concurrent registerRobot calls while growing"
     )
+    parser.add_argument(
+        "--cost-step", default="1000x4", help="ROBOTSxHZ of the cost-per-beat rounds (after the ramps)"
+    )
+    parser.add_argument("--cost-rounds", type=int, default=5, help="cost-per-beat rounds (0: none)")
+    parser.add_argument(
+        "--cost-warmup", type=float, default=2.0, help="seconds of the unmeasured step before each cost step"
+    )
     _gateway.add_no_profile(parser)
     args = parser.parse_args(argv)
     if args.quick:
@@ -324,7 +377,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.beat_warmup = min(args.beat_warmup, 0.5)
         args.bisect = 0
         args.beat_budget = min(args.beat_budget, 10.0)
+        args.cost_step = "100x4"
+        args.cost_rounds = min(args.cost_rounds, 2)
+        args.cost_warmup = min(args.cost_warmup, 1.0)
     args.beat_steps = parse_steps(args.beat_steps)
+    (args.cost_step,) = parse_steps(args.cost_step)
+    args.max_robots = max(args.max_robots, args.cost_step[0])
     return args
 
 

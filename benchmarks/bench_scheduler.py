@@ -4,6 +4,7 @@ Run from the repository root::
 
     .venv/bin/python benchmarks/bench_scheduler.py            # full run (about 1.5 minutes)
     .venv/bin/python benchmarks/bench_scheduler.py --quick    # smoke run (seconds)
+    .venv/bin/python benchmarks/bench_scheduler.py --clock cpu  # process CPU time (a shared machine)
 
 The services run on a :class:`ManualClock` and an :class:`InProcessBus`; the
 transaction service is never started: the script calls ``await tx.tick()``
@@ -21,7 +22,11 @@ Tick kinds, for each robot count R (10, 100, 1000) and Q queued (10,000):
   of the ``steady`` row.
 * ``steady``: every robot busy at priority 100, Q queued at random priorities
   0..100: nothing can start and no take-over is possible; the steady-state
-  cost of a tick.
+  cost of a tick. The scheduler's tick is incremental (issue 20): after the
+  first (warm-up) round nothing has changed, so it plans nothing.
+* ``rescan``: the same, but each tick a full re-scan (``rescan_interval=0``):
+  every lane planned on a view read anew, as every tick did before issue 20
+  and as the periodic safety net does every ``rescan_interval`` seconds.
 * ``admission``: fresh services, R idle robots, Q queued at random priorities
   0..100: the first tick, which starts as many as fit (``started``; the
   per-start column divides by it). The runners the tick creates start after
@@ -152,9 +157,13 @@ async def register_many(tx: TransactionService, specs: Sequence[dict[str, Any]])
 
 
 async def timed_tick(tx: TransactionService) -> float:
-    start = time.perf_counter()
+    start = clock()
     await tx.tick()
-    return time.perf_counter() - start
+    return clock() - start
+
+
+clock: Callable[[], float] = time.perf_counter
+"""What the timed figures read: wall time, or the process's CPU time with ``--clock cpu``."""
 
 
 async def occupy_all(system: System, priority: Callable[[], int]) -> None:
@@ -192,8 +201,8 @@ class Row:
         return percentile(self.times, 90)
 
 
-async def measure_busy(robots: int, queued: int, rounds: int, seed: int) -> tuple[Row, Row]:
-    """``empty`` and ``steady`` ticks: every robot busy at priority 100."""
+async def measure_busy(robots: int, queued: int, rounds: int, seed: int) -> tuple[Row, Row, Row]:
+    """``empty``, ``steady`` and ``rescan`` ticks: every robot busy at priority 100."""
     system = await make_system(robots)
     await occupy_all(system, lambda: 100)
     tx = system.tx
@@ -213,10 +222,21 @@ async def measure_busy(robots: int, queued: int, rounds: int, seed: int) -> tupl
         await settle()
         if index:
             steady.append(elapsed)
+    interval, tx.config.rescan_interval = tx.config.rescan_interval, 0.0
+    rescan = []
+    for _ in range(rounds):
+        with quiet_gc():
+            rescan.append(await timed_tick(tx))
+        await settle()
+    tx.config.rescan_interval = interval
     started = queued - tx.queued_count()
     note = "" if started == 0 and system.dispatcher.runs == running else f"unexpected: {started} started"
     await close(system)
-    return Row(robots, 0, "empty", empty), Row(robots, queued, "steady", steady, started, note)
+    return (
+        Row(robots, 0, "empty", empty),
+        Row(robots, queued, "steady", steady, started, note),
+        Row(robots, queued, "rescan", rescan, started, note),
+    )
 
 
 async def measure_admission(robots: int, queued: int, rounds: int, seed: int) -> tuple[Row, Row, list[float]]:
@@ -230,16 +250,16 @@ async def measure_admission(robots: int, queued: int, rounds: int, seed: int) ->
             seconds = await register_many(system.tx, specs)
         rates.append(queued / seconds)
         with quiet_gc():
-            start = time.perf_counter()
+            start = clock()
             await system.tx.tick()
-            ticked = time.perf_counter()
+            ticked = clock()
             count = queued - system.tx.queued_count()
             # Listing does not yield, so no runner has moved yet; its time is left out.
             lists = sum(len(t.task_lists) for t in await system.tx.list(TransactionState.RUNNING))
-            launch_start = time.perf_counter()
+            launch_start = clock()
             while system.dispatcher.runs < lists:
                 await asyncio.sleep(0)
-            launched = time.perf_counter()
+            launched = clock()
         ticks.append(ticked - start)
         launches.append((ticked - start) + (launched - launch_start))
         started.append(count)
@@ -343,21 +363,21 @@ async def main(args: argparse.Namespace) -> None:
     print("bench_scheduler: transaction service queue tick and admission time")
     print(machine_line())
     print(
-        f"rounds={args.rounds} queued={args.queued:,} robots={robot_counts} seed={args.seed}; "
-        "figures are medians of rounds, p90 over rounds"
+        f"rounds={args.rounds} queued={args.queued:,} robots={robot_counts} seed={args.seed} "
+        f"clock={args.clock}; figures are medians of rounds, p90 over rounds"
     )
     rows: list[Row] = []
     registration: list[tuple[int, list[float]]] = []
     for robots in robot_counts:
         phase = time.perf_counter()
-        empty, steady = await measure_busy(robots, args.queued, args.rounds, args.seed)
+        empty, steady, rescan = await measure_busy(robots, args.queued, args.rounds, args.seed)
         admission, launch, rates = await measure_admission(robots, args.queued, args.rounds, args.seed)
         takeover = await measure_takeover(robots, args.queued, args.rounds, args.seed)
-        rows += [empty, steady, admission, launch, takeover]
+        rows += [empty, steady, rescan, admission, launch, takeover]
         registration.append((robots, rates))
         print(f"  measured R={robots} in {time.perf_counter() - phase:.1f} s", flush=True)
 
-    kinds = ["empty", "steady", "admission", "admission+launch", "take-over"]
+    kinds = ["empty", "steady", "rescan", "admission", "admission+launch", "take-over"]
     by_kind = {k: [r for r in rows if r.kind == k] for k in kinds}
     growth_of: dict[int, float] = {}
     for k in kinds:
@@ -439,6 +459,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--profile-above", type=float, default=2.0, help="profile steady/admission ticks slower than this (s)"
     )
     parser.add_argument("--profile-top", type=int, default=12, help="functions listed per profile")
+    parser.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="time ticks by wall clock or by this process's CPU time (steadier on a shared machine)",
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.robots = "10,100"
@@ -449,5 +475,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 if __name__ == "__main__":
     started = time.perf_counter()
-    asyncio.run(main(parse_args()))
+    arguments = parse_args()
+    if arguments.clock == "cpu":
+        clock = time.process_time
+    asyncio.run(main(arguments))
     print(f"\ntotal wall time {time.perf_counter() - started:.1f} s")

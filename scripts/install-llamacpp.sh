@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Builds and installs llama-cpp-python (the local model's default engine) into .venv from its
-# PyPI source (idempotent: nothing happens when that version is already importable).
+# PyPI source, with its [server] extra (python -m llama_cpp.server: tests/test_openai_real_server.py
+# runs it). Idempotent: when that version is already importable, only the extra's pure-Python
+# packages are added if missing (pip keeps the built library, which satisfies the pin).
 #
 # The build flags follow this CPU's /proc/cpuinfo: llama.cpp's default native build
 # (-DGGML_NATIVE=ON: AMX int8 and weight repacking) crashes with a segmentation fault on any
@@ -39,7 +41,12 @@ if [ "${1:-}" = "--print-flags" ]; then
   cmake_args
   exit 0
 fi
+PACKAGE="llama-cpp-python[server]==$VERSION"
 if "$PY" -c "import sys, llama_cpp; sys.exit(llama_cpp.__version__ != '$VERSION')" 2>/dev/null; then
+  if ! "$PY" -c "import llama_cpp.server.app" 2>/dev/null; then
+    # the installed build satisfies the pin, so this adds the server's packages and builds nothing
+    "$PY" -m pip --disable-pip-version-check -q install "$PACKAGE"
+  fi
   exit 0
 fi
 if ! command -v c++ >/dev/null && ! command -v g++ >/dev/null; then
@@ -52,5 +59,5 @@ echo "install-llamacpp.sh: building llama-cpp-python $VERSION with CMAKE_ARGS=\"
 started=$(date +%s)
 # --no-cache-dir: a wheel cached from a build with other flags must not be reused
 CMAKE_ARGS="$ARGS" CMAKE_BUILD_PARALLEL_LEVEL="$(nproc 2>/dev/null || echo 2)" \
-  "$PY" -m pip --disable-pip-version-check -q install --no-cache-dir "llama-cpp-python==$VERSION"
+  "$PY" -m pip --disable-pip-version-check -q install --no-cache-dir "$PACKAGE"
 echo "install-llamacpp.sh: built in $(($(date +%s) - started)) s" >&2

@@ -14,11 +14,13 @@ this is how they hang together::
     │   ├── … chat errors             txrobot.services.chat.exceptions
     │   └── … LLM service errors      txrobot.services.llm.exceptions
     ├── BusError                      txrobot.shared.bus.exceptions
+    ├── StoreError                    txrobot.shared.store.exceptions
     ├── RobotError                    txrobot.shared.robot.exceptions
     │   └── TaskFailed
     │       └── … twin failures       txrobot.twin.exceptions (each with a FailureCode)
     ├── LLMError                      txrobot.llm.exceptions
     ├── EvalSetError                  txrobot.llm.evalset.exceptions (also a ValueError)
+    ├── FewShotError                  txrobot.llm.fewshot.exceptions (also a ValueError)
     ├── RunnerError                   txrobot.llm.runner.exceptions (also a ValueError)
     ├── TrainingError                 txrobot.llm.training.exceptions
     └── ApiError                      txrobot.client.exceptions

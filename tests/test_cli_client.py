@@ -320,3 +320,35 @@ async def test_estop_stops_every_robot(env, plane, thrift_loomo):
 async def test_estop_with_a_wrong_token_exits_1(env):
     line = one_line_error(await txrobot("estop", "--token", "wrong", env=env))
     assert line.startswith("txrobot estop: a valid bearer token is required")
+
+
+async def test_events_after_an_id_replays_the_missed_ones(env, plane):
+    published = [await plane.bus.publish("PersonDetected", {"i": i}) for i in range(3)]
+    process = await start_events("PersonDetected", "--after", str(published[0].seq), "--count", "2", env=env)
+    result = await finish(process)
+    assert result.returncode == 0, result
+    rows = [line.split() for line in result.stdout.splitlines()]
+    assert [int(row[1]) for row in rows] == [p.seq for p in published[1:]]
+    assert f"resume with --after {published[2].seq}" in result.stderr
+
+
+async def test_events_reconnects_after_a_gateway_restart_and_prints_what_it_missed(env, plane, gateway):
+    process = await start_events("PersonDetected", "--count", "4", "--json", env=env)
+    await plane.bus.publish("PersonDetected", {"i": 0})
+    assert json.loads(await asyncio.wait_for(process.stdout.readline(), 10))["payload"] == {"i": 0}
+    await gateway.stop()
+    line = await asyncio.wait_for(process.stderr.readline(), 10)
+    assert b"reconnecting" in line, line
+    for i in (1, 2):  # published while the gateway is down
+        await plane.bus.publish("PersonDetected", {"i": i})
+    gateway.config.port = gateway.port
+    await gateway.start()
+    replayed = [json.loads(await asyncio.wait_for(process.stdout.readline(), 20)) for _ in range(2)]
+    await plane.bus.publish("PersonDetected", {"i": 3})
+    result = await finish(process, timeout=20)
+    assert result.returncode == 0, result
+    printed = [e["payload"]["i"] for e in replayed] + [
+        json.loads(x)["payload"]["i"] for x in result.stdout.splitlines()
+    ]
+    assert printed == [1, 2, 3]  # nothing missed, nothing twice
+    assert "2 missed events replayed" in result.stderr, result.stderr

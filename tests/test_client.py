@@ -458,3 +458,44 @@ async def test_an_invalid_id_names_the_field_id(client):
     with pytest.raises(InvalidRequest) as caught:
         await client.submit_transaction({**TALK, "id": "a/b"})
     assert caught.value.field == "id"
+
+
+# -- resuming the stream (issue 16) ---------------------------------------------------------------
+
+
+async def test_events_after_an_id_replays_the_missed_ones_then_goes_on_live(client, plane):
+    published = [await plane.bus.publish("PersonDetected", {"i": i}) for i in range(4)]
+    async with client.events(["PersonDetected"], after=published[1].seq) as stream:
+        replayed = [await stream.get(timeout=3) for _ in range(2)]
+        live = await plane.bus.publish("PersonDetected", {"i": 4})
+        assert (await stream.get(timeout=3)).seq == live.seq
+    assert [e.payload["i"] for e in replayed] == [2, 3]
+    assert [e.seq for e in replayed] == [p.seq for p in published[2:]]
+    assert stream.last_id == live.seq and stream.replayed == 2
+
+
+async def test_a_stream_resumes_after_a_gateway_restart_with_nothing_missed_or_twice(client, plane, gateway):
+    notices: list[str] = []
+    async with client.events(["PersonDetected"], reconnect=20, on_notice=notices.append) as stream:
+        first = await plane.bus.publish("PersonDetected", {"i": 0})
+        assert (await stream.get(timeout=3)).seq == first.seq
+        await gateway.stop()
+        await eventually(lambda: any("reconnecting" in n for n in notices))
+        missed = [await plane.bus.publish("PersonDetected", {"i": i}) for i in (1, 2, 3)]
+        gateway.config.port = gateway.port  # the same address again
+        await gateway.start()
+        got = [await stream.get(timeout=15) for _ in missed]
+        live = await plane.bus.publish("PersonDetected", {"i": 4})
+        got.append(await stream.get(timeout=3))
+        assert stream.pending() == 0
+    assert [e.payload["i"] for e in got] == [1, 2, 3, 4]
+    assert [e.seq for e in got] == [m.seq for m in missed] + [live.seq]
+    assert stream.reconnects == 1
+    assert any("3 missed events replayed" in n for n in notices), notices
+
+
+async def test_a_stream_without_reconnect_still_ends_on_a_drop(client, gateway):
+    async with client.events(["PersonDetected"], after=0) as stream:
+        await gateway.stop()
+        with pytest.raises(EventStreamClosed):
+            await stream.get(timeout=5)

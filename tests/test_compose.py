@@ -27,8 +27,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 TXROBOT = [sys.executable, "-m", "txrobot.cli"]
-SERVICES = {"txrobot", "loomo-1", "loomo-2"}
+#: The services built from this checkout's image; ``postgres`` runs the official image beside them.
+TXROBOT_SERVICES = {"txrobot", "loomo-1", "loomo-2"}
+SERVICES = {*TXROBOT_SERVICES, "postgres"}
 STATE_VOLUME = "txrobot-state"
+DB_VOLUME = "txrobot-db"
+DATABASE_URL = "postgresql://txrobot:{password}@postgres:5432/txrobot"
 STATE_DIR = "/var/lib/txrobot"
 #: What compose.yaml gives each robot node; the process test below uses the same variables.
 NODE_ENVIRONMENT = {
@@ -132,15 +136,15 @@ def _mounts(service: dict) -> dict[str, str]:
     return mounts
 
 
-def test_compose_file_is_valid_and_names_three_services_and_the_state_volume(config):
+def test_compose_file_is_valid_and_names_four_services_and_two_volumes(config):
     assert set(config["services"]) == SERVICES
     assert set(_compose("config", "--services").split()) == SERVICES
-    assert _compose("config", "--volumes").split() == [STATE_VOLUME]
-    assert set(config["volumes"]) == {STATE_VOLUME}
+    assert set(_compose("config", "--volumes").split()) == {STATE_VOLUME, DB_VOLUME}
+    assert set(config["volumes"]) == {STATE_VOLUME, DB_VOLUME}
 
 
 def test_every_service_runs_the_one_image_built_from_the_checkout(config):
-    services = config["services"]
+    services = {name: config["services"][name] for name in TXROBOT_SERVICES}
     images = {name: service["image"] for name, service in services.items()}
     assert len(set(images.values())) == 1, images
     for name, service in services.items():
@@ -168,6 +172,35 @@ def test_the_token_and_the_published_ports_come_from_the_operators_environment(c
     gateway = _load_yaml(_compose("config", env=env))["services"]["txrobot"]
     assert gateway["environment"]["TXROBOT_TOKEN"] == "s3cret"
     assert _published(gateway) == {8765: "127.0.0.1:18765", 9090: "19090"}
+
+
+def test_postgres_keeps_its_data_in_a_volume_checks_health_and_is_not_published(config):
+    postgres = config["services"]["postgres"]
+    assert postgres["image"] == "postgres:18"
+    # postgres 18 keeps PGDATA in a versioned folder below /var/lib/postgresql: the volume holds that
+    assert _mounts(postgres) == {"/var/lib/postgresql": DB_VOLUME}
+    assert postgres["healthcheck"]["test"][:2] == ["CMD", "pg_isready"]
+    assert "ports" not in postgres
+    assert postgres.get("restart") == "unless-stopped"
+    assert {k: postgres["environment"][k] for k in ("POSTGRES_USER", "POSTGRES_DB")} == {
+        "POSTGRES_USER": "txrobot",
+        "POSTGRES_DB": "txrobot",
+    }
+
+
+def test_the_gateway_waits_for_a_healthy_database_and_reads_its_url(config):
+    gateway = config["services"]["txrobot"]
+    assert gateway["depends_on"] == {"postgres": {"condition": "service_healthy"}}
+    assert gateway["environment"]["TXROBOT_DATABASE_URL"] == DATABASE_URL.format(password="txrobot")
+    assert config["services"]["postgres"]["environment"]["POSTGRES_PASSWORD"] == "txrobot"
+
+
+def test_the_database_password_comes_from_the_operators_environment():
+    services = _load_yaml(_compose("config", env=_compose_env(TXROBOT_DB_PASSWORD="pg-s3cret")))["services"]
+    assert services["postgres"]["environment"]["POSTGRES_PASSWORD"] == "pg-s3cret"
+    assert services["txrobot"]["environment"]["TXROBOT_DATABASE_URL"] == DATABASE_URL.format(
+        password="pg-s3cret"
+    )
 
 
 @pytest.mark.parametrize("name", sorted(NODE_ENVIRONMENT))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import replace
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -327,3 +328,32 @@ def test_eval_run_uses_the_embedded_adapter_unless_told_otherwise(
         assert "smollm2-135m-r8-5ep" in json.loads(out.read_text())["config"]["adapter"]
     else:
         assert seen[0].adapter == expected
+
+
+async def test_many_runs_per_category_are_a_heatmap_at_page_width(tmp_path):
+    from PIL import Image
+
+    from txrobot.llm.runner.charts import DPI, MAX_WIDTH_IN
+
+    runs = []
+    for index in range(10):  # ten runs, like docs/results/finetuned (5,060 px of bars before)
+        cfg = config(tmp_path, f"r{index}.json", max_tokens=100 + index)
+        runs.append(await run_evaluation(cfg, ScriptedBackend()))
+    report = write_report(runs, tmp_path / "report")
+    for chart in ("score_by_category.png", "score_by_subcategory.png", "parsability.png", "score.png"):
+        width, _ = Image.open(tmp_path / "report" / chart).size
+        assert width <= MAX_WIDTH_IN * DPI + 1, (chart, width)
+    assert "heatmap with one row per run" in report.read_text()
+
+
+async def test_a_result_file_from_before_few_shot_sets_resumes_as_zero_shot(tmp_path):
+    cfg = config(tmp_path, limit=4)
+    await run_evaluation(cfg, ScriptedBackend())
+    data = json.loads(cfg.output.read_text())
+    del data["config"]["fewshot"]
+    cfg.output.write_text(json.dumps(data))
+    backend = ScriptedBackend()
+    assert len((await run_evaluation(replace(cfg, limit=6), backend)).results) == 6
+    assert len(backend.answered) == 2
+    with pytest.raises(ConfigMismatch, match="fewshot"):
+        await run_evaluation(replace(cfg, fewshot=("aom-0",)), ScriptedBackend())

@@ -12,23 +12,30 @@ import asyncio
 import logging
 import tempfile
 import threading
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 
+import hypothesis
 import pytest
 import requests
 import schemathesis
 from _llm_fakes import KITCHEN, ScriptedBackend
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
+from hypothesis.errors import FlakyStrategyDefinition
 from schemathesis.checks import not_a_server_error
+from schemathesis.generation.stateful import run_state_machine_as_test
 from schemathesis.specs.openapi.checks import (
     content_type_conformance,
+    ensure_resource_availability,
     response_headers_conformance,
     response_schema_conformance,
     status_code_conformance,
+    use_after_free,
 )
 
 from txrobot.services.gateway import Gateway, GatewayConfig, create_app
+from txrobot.services.gateway._links import LINKS, Link, add_links
 from txrobot.system import ControlPlane
 from txrobot.twin import FakeLoomo
 
@@ -189,6 +196,7 @@ def test_the_schema_covers_every_operation():
         ("GET", "/parameters"),
         ("GET", "/parameters/{name}"),
         ("PUT", "/parameters/{name}"),
+        ("GET", "/events"),
         ("POST", "/events"),
         ("GET", "/resources"),
         ("GET", "/resources/{resource_id}"),
@@ -214,3 +222,107 @@ def test_the_schema_covers_every_operation():
         ("PUT", "/admin/robots/{robot}/credentials"),
         ("DELETE", "/admin/robots/{robot}/credentials"),
     } == operations
+
+
+# --- stateful: sequences of calls that follow the schema's links (services/gateway/_links.py) ------
+
+#: Checks of a whole sequence besides the per-response ones: a created resource can be read, and a
+#: deleted one is gone.
+STATEFUL_CHECKS = [*CHECKS, use_after_free, ensure_resource_availability]
+#: Scenarios of up to 8 calls each; about 10 s on two shared cores.
+SCENARIOS = 80
+STATEFUL = settings(
+    max_examples=SCENARIOS,
+    stateful_step_count=8,
+    deadline=None,
+    phases=[Phase.generate],
+    suppress_health_check=list(HealthCheck),
+    derandomize=False,  # each round has its own seed (below), so runs are still repeatable
+    database=None,
+)
+
+
+def test_the_published_schema_has_a_link_for_each_entry_of_the_table():
+    paths = SCHEMA.raw_schema["paths"]
+    operation_ids = {
+        f"{method.upper()} {path}": operation["operationId"]
+        for path, item in paths.items()
+        for method, operation in item.items()
+    }
+    published = {
+        (f"{method.upper()} {path}", status, name, link["operationId"])
+        for path, item in paths.items()
+        for method, operation in item.items()
+        for status, response in operation["responses"].items()
+        for name, link in response.get("links", {}).items()
+    }
+    assert published == {(link.source, link.status, link.name, operation_ids[link.target]) for link in LINKS}
+    get_transaction = operation_ids["GET /transactions/{transaction_id}"]
+    assert ("POST /transactions", "201", "GetTransaction", get_transaction) in published
+
+
+@pytest.mark.parametrize(
+    ("link", "match"),
+    [
+        pytest.param(Link("X", "GET /nowhere", "200", "GET /health"), "does not have", id="unknown-source"),
+        pytest.param(Link("X", "GET /health", "200", "GET /nowhere"), "does not have", id="unknown-target"),
+        pytest.param(
+            Link("X", "GET /health", "418", "GET /health"), "not documented", id="undocumented-status"
+        ),
+    ],
+)
+def test_a_link_to_an_operation_or_answer_the_schema_lacks_is_refused(link, match):
+    schema = create_app(None, TOKEN, GatewayConfig(token=TOKEN)).openapi()  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=match):
+        add_links(schema, (link,))
+
+
+def test_two_links_of_one_answer_with_one_name_are_refused():
+    schema = create_app(None, TOKEN, GatewayConfig(token=TOKEN)).openapi()  # type: ignore[arg-type]
+    link = Link("Again", "POST /transactions", "201", "GET /transactions/{transaction_id}")
+    with pytest.raises(ValueError, match="named 'Again'"):
+        add_links(schema, (link, link))
+
+
+def test_linked_call_sequences_cause_no_server_error_and_conform_to_the_schema(server, session):
+    call = {"base_url": server.url, "session": session, "headers": AUTH, "timeout": 10}
+    failures: list[BaseException] = []
+    answers: Counter[tuple[str, int]] = Counter()
+    scenarios = 0
+
+    class LinkedCalls(SCHEMA.as_state_machine()):  # type: ignore[misc]
+        def get_call_kwargs(self, case):
+            return call
+
+        def validate_response(self, response, case, additional_checks=None, **kwargs):
+            answers[case.operation.label, response.status_code] += 1
+            try:
+                case.validate_response(
+                    response, checks=STATEFUL_CHECKS, transport_kwargs=kwargs, recorder=self.recorder
+                )
+            except BaseException as exc:  # kept: a later replay of this scenario may not reproduce it
+                failures.append(exc)
+                raise
+
+        def teardown(self):
+            nonlocal scenarios
+            scenarios += 1
+            super().teardown()
+
+    for round_seed in range(10):
+        if scenarios >= SCENARIOS:
+            break
+        machine = hypothesis.seed(round_seed)(type("LinkedCalls", (LinkedCalls,), {}))
+        try:
+            run_state_machine_as_test(
+                machine, settings=settings(STATEFUL, max_examples=SCENARIOS - scenarios)
+            )
+        except FlakyStrategyDefinition:
+            # The server's state (a robot busy, a session closed) changed what a replayed scenario drew;
+            # schemathesis' own runner goes on in a fresh round the same way.
+            continue
+    assert not failures, failures
+    assert scenarios >= SCENARIOS // 2, (scenarios, answers)
+    # the links were followed: ids from one answer reached the operations that take them
+    for followed in ("GET /transactions/{transaction_id}", "GET /chat/sessions/{session_id}"):
+        assert answers[followed, 200], (followed, answers)

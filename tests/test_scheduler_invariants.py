@@ -170,6 +170,9 @@ class FakeRobots(TaskDispatcher):
 class SchedulerMachine(AsyncMachine):
     """Random client calls, heartbeat losses, clock steps and queue ticks."""
 
+    rescan_interval = TransactionConfig.rescan_interval
+    """The scheduler's full re-scan period (``tests/test_scheduler_incremental.py`` turns it off)."""
+
     @initialize(stop_delay=st.integers(min_value=1, max_value=6))
     def setup(self, stop_delay: int) -> None:
         self.run(self._setup(stop_delay))
@@ -185,7 +188,7 @@ class SchedulerMachine(AsyncMachine):
             self.svc,
             catalogue=scripted_catalogue(),
             clock=self.clock,
-            config=TransactionConfig(tick_interval=0.5),
+            config=TransactionConfig(tick_interval=0.5, rescan_interval=self.rescan_interval),
             dispatcher=self.robots,
         )
         self.robots.resources, self.robots.transactions = self.svc, self.tx

@@ -8,7 +8,6 @@ import sqlite3
 from collections.abc import AsyncIterator
 
 import pytest
-from _postgres import postgres_server, postgres_url  # noqa: F401
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -25,6 +24,8 @@ from txrobot.shared.store import (
     make_store,
     store_url,
 )
+
+from _postgres import postgres_server, postgres_url  # noqa: F401
 
 BACKENDS = [
     pytest.param("memory", id="memory"),
@@ -65,7 +66,6 @@ def _event(i: int, **payload) -> LoggedEvent:
     return LoggedEvent(i, "transaction.queued", payload or {"n": i}, "test", 1_700_000_000.0 + i)
 
 
-
 @pytest.mark.parametrize("make", BACKENDS, indirect=True)
 async def test_documents_round_trip_and_replace(store):
     store.put("transactions", "tx-1", {"state": "queued", "n": [1, 2.5, None, "ü"]})
@@ -91,7 +91,7 @@ async def test_operations_apply_in_submission_order(store):
 
 @pytest.mark.parametrize("make", BACKENDS, indirect=True)
 async def test_a_document_that_is_not_strict_json_is_refused_at_submission(store):
-    with pytest.raises(ValueError, match="JSON|Out of range"):
+    with pytest.raises(ValueError, match=r"JSON|Out of range"):
         store.put("c", "k", {"v": math.nan})
     store.put("c", "ok", {"v": 1})
     await store.flush()

@@ -158,3 +158,20 @@ async def test_on_a_phone_the_page_fits_and_the_stop_button_stays_in_view(stack,
     await expect(page.get_by_role("button", name="Emergency stop")).to_be_in_viewport()
     await page.evaluate("window.scrollTo(0, 0)")
     await screenshot(page, "phone")
+
+
+async def test_a_dropped_connection_says_reconnecting_and_replays_what_the_page_missed(stack, chromium):
+    page = await open_chat(await chromium.new_context(), stack)
+    await expect(page.locator("#connection")).to_have_text("online")
+    await stack.gateway.stop()
+    await expect(page.locator("#connection")).to_have_text("reconnecting…")
+    await expect(page.locator("#notice")).to_contain_text("reconnecting")
+    talk = {"task_lists": [{"tasks": [{"kind": "Wait", "parameters": {"seconds": 60}}]}], "priority": 1}
+    missed = await stack.plane.transactions.register(talk)  # announced while the page is away
+    stack.gateway.config.port = stack.gateway.port
+    await stack.gateway.start()
+    await expect(page.locator("#connection")).to_have_text("online", timeout=10_000)
+    await expect(page.locator(f'#transactions [data-transaction="{missed.id}"]')).to_be_visible()
+    resumed = re.compile(r"Resumed: [1-9]\d* missed events? replayed")
+    await expect(page.locator("#notice")).to_contain_text(resumed)
+    await stack.plane.transactions.abort(missed.id)

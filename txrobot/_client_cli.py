@@ -70,6 +70,20 @@ def add_client_commands(commands: argparse._SubParsersAction) -> None:
     )
     events.add_argument("--count", type=_positive_int, default=None, help="stop after N events")
     events.add_argument("--json", action="store_true", help="print each event as one JSON object")
+    events.add_argument(
+        "--after",
+        type=_event_id,
+        default=None,
+        metavar="ID",
+        help="first replay the logged events after event ID (the id column; printed at exit)",
+    )
+    events.add_argument(
+        "--reconnect-for",
+        type=float,
+        default=300.0,
+        metavar="SECONDS",
+        help="reopen a dropped connection for up to SECONDS, resuming after the last event (0: never)",
+    )
     commands.add_parser("estop", parents=[common], help="emergency stop: stop every robot's base now")
 
 
@@ -253,18 +267,29 @@ def _label(label: str) -> str:
 
 async def _events(client, args: argparse.Namespace) -> int:
     seen = 0
-    async with client.events(args.topics) as stream:
-        print(
-            f"txrobot events: listening to {', '.join(stream.topics)} at {client.base_url} (Ctrl-C stops)",
-            file=sys.stderr,
-            flush=True,
-        )
-        async for event in stream:
-            _out(_event_line(event, as_json=args.json))
-            seen += 1
-            if args.count is not None and seen >= args.count:
-                break
+    stream = client.events(
+        args.topics,
+        after=args.after,
+        reconnect=args.reconnect_for if args.reconnect_for > 0 else None,
+        on_notice=_notice,
+    )
+    try:
+        async with stream:
+            _notice(f"listening to {', '.join(stream.topics)} at {client.base_url} (Ctrl-C stops)")
+            async for event in stream:
+                _out(_event_line(event, as_json=args.json))
+                seen += 1
+                if args.count is not None and seen >= args.count:
+                    break
+    finally:
+        if seen and stream.last_id:  # where to pick up again, also after Ctrl-C or a lost connection
+            _notice(f"last event id {stream.last_id} (resume with --after {stream.last_id})")
     return EXIT_OK
+
+
+def _notice(line: str) -> None:
+    """A line about the stream itself (not an event): on standard error, so stdout stays events only."""
+    print(f"txrobot events: {line}", file=sys.stderr, flush=True)
 
 
 def _event_line(event, *, as_json: bool) -> str:
@@ -315,6 +340,16 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
+def _event_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an event id: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"an event id is 0 or more, got {value}")
     return value
 
 

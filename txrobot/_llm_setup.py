@@ -16,12 +16,15 @@ if TYPE_CHECKING:
     from txrobot.llm.backends import Backend
     from txrobot.services.llm import LLMService
 
-__all__ = ["LLM_CHOICES", "LLM_ENGINES", "add_llm_arguments", "backend_of", "warm_up"]
+__all__ = ["LLM_CHOICES", "LLM_DIALECTS", "LLM_ENGINES", "add_llm_arguments", "backend_of", "warm_up"]
 
 #: ``--llm``: a backend name of :func:`txrobot.llm.backends.make_backend`, or none.
 LLM_CHOICES = ("local", "openai", "none")
 #: ``--llm-engine``: the local backend's engines (``txrobot.llm.backends.ENGINES``; not imported for --help).
 LLM_ENGINES = ("llamacpp", "transformers")
+#: ``--llm-dialect``: how an OpenAI-compatible server takes a schema (``auto`` and the names of
+#: ``txrobot.llm.backends._dialects.DIALECTS``; not imported for --help).
+LLM_DIALECTS = ("auto", "json_schema", "json_object_schema", "guided_json", "ollama_format", "none")
 
 
 def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +46,12 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         default=env("TXROBOT_LLM_ENGINE") or None,
         help="what runs the local model: llamacpp (default where installed) or transformers",
     )
+    parser.add_argument(
+        "--llm-dialect",
+        choices=LLM_DIALECTS,
+        default=env("TXROBOT_LLM_DIALECT") or "auto",
+        help="how the OpenAI-compatible server takes a JSON schema (auto: detect on the first request)",
+    )
 
 
 def backend_of(args: argparse.Namespace) -> Backend | None:
@@ -54,7 +63,8 @@ def backend_of(args: argparse.Namespace) -> Backend | None:
     if args.llm == "openai" and not (args.llm_url and args.llm_model):
         raise SystemExit("txrobot up: --llm openai needs --llm-url and --llm-model")
     if args.llm == "openai":
-        return make_backend("openai", model=args.llm_model, base_url=args.llm_url)
+        dialect = getattr(args, "llm_dialect", None) or "auto"
+        return make_backend("openai", model=args.llm_model, base_url=args.llm_url, dialect=dialect)
     engine = getattr(args, "llm_engine", None)
     return make_backend(
         "local", model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE, engine=engine

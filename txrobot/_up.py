@@ -20,9 +20,11 @@ from txrobot._demo import describe
 from txrobot._llm_setup import backend_of, warm_up
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.services.gateway import Gateway, GatewayConfig
+from txrobot.services.llm.config import LLMServiceConfig
 from txrobot.services.robots import RobotCredentials
 from txrobot.services.robots.config import RobotPortConfig
 from txrobot.shared.robot.thrift_link import ThriftLink
+from txrobot.shared.store import Store, StoreError, make_store, store_url
 from txrobot.system import ControlPlane
 from txrobot.twin import FakeLoomo, SimConfig, SimLoomo, SimWorld
 
@@ -53,11 +55,19 @@ async def run_up(args: argparse.Namespace) -> int:
         config.tls_certfile = Path(tls_cert) if tls_cert else None
         config.tls_keyfile = Path(tls_key) if tls_key else None
     backend = backend_of(args)
+    llm_config = _llm_config(getattr(args, "fewshot", None))
     robot_port = RobotPortConfig()
     credentials = RobotCredentials.from_environment(config.state_dir)
-    async with ControlPlane(credentials=credentials) as plane:
-        if backend is not None:
-            plane.add_llm(backend)
+    store = open_store(config.state_dir)
+    plane = ControlPlane(credentials=credentials, store=store)
+    if backend is not None:
+        plane.add_llm(backend, llm_config)  # before start, which restores the requests and chats
+    try:
+        await plane.start()
+    except StoreError as exc:
+        await plane.stop()
+        raise SystemExit(f"txrobot up: the store at {store.location}: {exc}") from exc
+    try:
         bridge = await plane.serve_robots(
             config.robot_host,
             config.robot_port,
@@ -66,8 +76,36 @@ async def run_up(args: argparse.Namespace) -> int:
         )
         async with Gateway(plane, config) as gateway:
             await _serve(plane, gateway, bridge.port, args)
+    finally:
+        await plane.stop()
     print("txrobot up: stopped cleanly", flush=True)
     return 0
+
+
+def open_store(state_dir: Path) -> Store:
+    """The store ``TXROBOT_DATABASE_URL`` names, else the SQLite file in the state directory.
+
+    ``TXROBOT_SQLITE_SYNC`` (``full``, the default, or ``normal``) is SQLite's fsync level.
+    """
+    url = store_url(os.environ.get("TXROBOT_DATABASE_URL") or None, state_dir)
+    try:
+        return make_store(url, synchronous=os.environ.get("TXROBOT_SQLITE_SYNC", "full"))
+    except ValueError as exc:
+        raise SystemExit(f"txrobot up: {exc}") from exc
+
+
+def _llm_config(fewshot: str | None) -> LLMServiceConfig | None:
+    """The LLM service's settings with ``--fewshot``'s examples in the chat's prompt (None: the defaults)."""
+    if not fewshot:
+        return None
+    from txrobot.llm.choices import ChoiceSettings
+    from txrobot.llm.fewshot import FewShotError, examples_for, resolve_fewshot
+
+    try:
+        examples = examples_for(resolve_fewshot(fewshot))
+    except FewShotError as exc:
+        raise SystemExit(f"txrobot up: --fewshot: {exc}") from exc
+    return LLMServiceConfig(choices=ChoiceSettings(examples=examples))
 
 
 async def _serve(plane: ControlPlane, gateway: Gateway, robot_port: int, args: argparse.Namespace) -> None:
@@ -79,11 +117,12 @@ async def _serve(plane: ControlPlane, gateway: Gateway, robot_port: int, args: a
         await world.start()
     links = await _start_robots(plane, robot_port, args, world)
     poses = asyncio.create_task(_publish_poses(links)) if world is not None else None
-    if args.figure_3_6:
+    if args.figure_3_6 and not await plane.triggers.list():  # a restart keeps the ones it had
         for trigger in figure_3_6_triggers():
             await plane.triggers.register(trigger)
         await plane.transactions.register(patrol_transaction())
     _banner(gateway, robot_port, [link.robot for link in links])
+    print(f"txrobot up: state kept in {plane.store.location} ({plane.store.kind})", flush=True)
     printer = asyncio.create_task(_print(events)) if events else None
     try:
         await _wait(args.duration)

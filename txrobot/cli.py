@@ -14,6 +14,7 @@ from txrobot import __version__
 from txrobot._client_cli import COMMANDS as CLIENT_COMMANDS
 from txrobot._client_cli import add_client_commands, run_client_command
 from txrobot._eval_cli import add_eval_command, run_eval_command
+from txrobot._integrate_cli import INTEGRATE_COMMANDS, add_integrate_command, run_integrate_command
 from txrobot._llm_setup import add_llm_arguments
 from txrobot._signals import until_signal
 from txrobot._train_cli import TRAIN_COMMANDS, add_train_commands, run_train_command
@@ -55,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
         "--tls-key", default=os.environ.get("TXROBOT_TLS_KEY"), help="its PEM key (TXROBOT_TLS_KEY)"
     )
     add_llm_arguments(up)
+    up.add_argument("--fewshot", default=None, help="few-shot examples for the chat (as for eval run)")
     node = commands.add_parser("node", help="run one simulated Loomo robot node (Thrift)")
     node.add_argument("--robot", default=_env("TXROBOT_ROBOT", "loomo-1"), help="robot id")
     node.add_argument(
@@ -102,6 +104,7 @@ def _parser() -> argparse.ArgumentParser:
     add_client_commands(commands)
     add_eval_command(commands)
     add_train_commands(commands)
+    add_integrate_command(commands)
     return parser
 
 
@@ -135,6 +138,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_eval_command(args)
     if args.command in TRAIN_COMMANDS:
         return run_train_command(args)
+    if args.command in INTEGRATE_COMMANDS:
+        return run_integrate_command(args)
     if args.command == "demo":
         from txrobot._demo import run_figure_3_6
 

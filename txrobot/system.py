@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from txrobot.llm.backends import Backend
 from txrobot.services.chat import ChatService
 from txrobot.services.evaluation import EvaluationService, PathLengthDistance
+from txrobot.services.eventlog import EventLog, EventLogConfig, LoggedBus
 from txrobot.services.llm import LLMService, LLMServiceConfig
 from txrobot.services.parameters import DEFAULT_LOCATIONS, ParameterService, default_parameters
 from txrobot.services.resource import ResourceConfig, ResourceService
@@ -35,6 +36,7 @@ from txrobot.shared.bus import Bus, InProcessBus
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.robot import InProcessLink, RobotNode
+from txrobot.shared.store import Store, make_store
 from txrobot.shared.world import WorldView
 
 __all__ = ["ControlPlane", "ControlPlaneConfig"]
@@ -53,6 +55,8 @@ class ControlPlaneConfig:
     twin: bool = True
     """Use the MuJoCo twin: path lengths for the ``distance`` weight and :attr:`ControlPlane.evaluation`
     (off: straight-line distances and no evaluation service)."""
+    events: EventLogConfig = field(default_factory=EventLogConfig)
+    """Retention and paging of the event log."""
 
 
 class ControlPlane:
@@ -66,14 +70,28 @@ class ControlPlane:
         bus: Bus | None = None,
         catalogue: Catalogue | None = None,
         credentials: RobotCredentials | None = None,
+        store: Store | None = None,
     ) -> None:
+        """``store``: where the state is kept (default: memory, nothing survives the process)."""
         self.config = config or ControlPlaneConfig()
         self.clock = clock or MonotonicClock()
-        self.bus = bus or InProcessBus(self.clock)
+        self.store = store if store is not None else make_store("memory:")
+        inner = bus or InProcessBus(self.clock)
+        self.events: EventLog | None = None
+        """The event log (on the in-process bus: the ids are its sequence numbers)."""
+        if isinstance(inner, InProcessBus):
+            self.events = EventLog(self.store, inner, self.config.events)
+            self.bus: Bus = LoggedBus(inner, self.events)
+        else:
+            self.bus = inner
         self.catalogue = catalogue or default_catalogue()
-        self.parameters = ParameterService(self.bus, default_parameters())
+        self.parameters = ParameterService(self.bus, default_parameters(), store=self.store)
         self.resources = ResourceService(
-            self.bus, catalogue=self.catalogue, clock=self.clock, config=self.config.resource
+            self.bus,
+            catalogue=self.catalogue,
+            clock=self.clock,
+            config=self.config.resource,
+            store=self.store,
         )
         self.world = WorldView(self.bus, DEFAULT_LOCATIONS)
         distance: AttributeWeight = (
@@ -88,8 +106,11 @@ class ControlPlane:
             weights={distance.name: distance},
             locations=lambda: self.world.locations,
             positions=self.world.position,
+            store=self.store,
         )
-        self.triggers = TriggerService(self.bus, self.transactions, catalogue=self.catalogue)
+        self.triggers = TriggerService(
+            self.bus, self.transactions, catalogue=self.catalogue, store=self.store
+        )
         self.evaluation: EvaluationService | None = (
             EvaluationService(
                 self.world,
@@ -112,15 +133,28 @@ class ControlPlane:
         """The robots' secrets the robot port checks (default: memory, plus ``TXROBOT_ROBOT_SECRETS``)."""
 
     async def start(self) -> None:
-        """Start every service."""
-        await self.parameters.set("heartbeat.timeout", self.config.resource.heartbeat_timeout)
+        """Open the store and start every service, each restoring what the store kept."""
+        await self.store.open()
+        if self.events is not None:
+            await self.events.start()
         await self.world.start()
         await self.resources.start(parameters=self.bus)
+        await self.resources.restore()
+        await self.parameters.restore()
+        if not self.parameters.was_restored("heartbeat.timeout"):  # a value set over the API wins
+            await self.parameters.set("heartbeat.timeout", self.config.resource.heartbeat_timeout)
         await self.transactions.start()
         await self.triggers.start()
+        if self.llm is not None and self.chat is not None:  # add_llm before start: restored here
+            await self.llm.start()
+            await self.chat.start()
 
     def add_llm(self, backend: Backend, config: LLMServiceConfig | None = None) -> LLMService:
-        """Give the plane a language model: the LLM service (evaluating on the twin) and the chat."""
+        """Give the plane a language model: the LLM service (evaluating on the twin) and the chat.
+
+        Call it before :meth:`start`, which restores the stored requests and chat sessions (after
+        :meth:`start` they come back on the first request or message instead).
+        """
         if self.llm is not None:
             raise RuntimeError("the control plane has a language model already")
         self.llm = LLMService(
@@ -132,8 +166,9 @@ class ControlPlane:
             evaluator=self.evaluation,
             clock=self.clock,
             config=config,
+            store=self.store,
         )
-        self.chat = ChatService(self.llm)
+        self.chat = ChatService(self.llm, store=self.store)
         return self.llm
 
     async def serve_robots(
@@ -199,6 +234,9 @@ class ControlPlane:
         await self.resources.stop()
         await self.world.stop()
         await self.bus.close()
+        if self.events is not None:
+            await self.events.stop()
+        await self.store.close()
 
     async def __aenter__(self) -> ControlPlane:
         await self.start()

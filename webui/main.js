@@ -30,8 +30,8 @@ const stream = new EventStream((event) => {
   else activity.handle(event);
 }, (state) => {
   $("connection").dataset.state = state;
-  $("connection").textContent = state === "refused" ? "token refused" : state;
-});
+  $("connection").textContent = { refused: "token refused", reconnecting: "reconnecting…" }[state] || state;
+}, (note) => notify(note));
 
 async function loadWorld() {
   const [plan, robots, transactions, triggers] = await Promise.all([

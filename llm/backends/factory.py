@@ -39,7 +39,9 @@ def make_backend(
     ``engine`` (``"llamacpp"`` or ``"transformers"``; None: :func:`default_engine`), and further
     :class:`~txrobot.llm.backends.LocalModelConfig` fields as keywords (``guide``, ``max_batch``,
     ...). An unknown engine is a ValueError. ``openai``: ``base_url`` and ``model`` (the model's
-    name) are required; ``api_key`` defaults to ``$OPENAI_API_KEY``.
+    name) are required; ``api_key`` defaults to ``$OPENAI_API_KEY``; keywords ``dialect`` (how a
+    schema is sent: ``"auto"``, the default, detects it; an unknown one is a ValueError) and
+    ``timeout`` (seconds per request, default 60).
     """
     if name == "openai":
         return _openai(model, base_url, api_key, local)
@@ -51,11 +53,13 @@ def make_backend(
 def _openai(model: str | Path | None, base_url: str | None, api_key: str | None, extra: dict) -> Backend:
     if not base_url or not model:
         raise ValueError("the openai backend needs a base URL and a model name")
+    options = {key: extra.pop(key) for key in ("dialect", "timeout") if extra.get(key) is not None}
     if extra:
         raise ValueError(f"the openai backend takes no {', '.join(sorted(extra))}")
     from .openai_compatible import OpenAICompatibleBackend
 
-    return OpenAICompatibleBackend(base_url, str(model), api_key=api_key or os.environ.get("OPENAI_API_KEY"))
+    key = api_key or os.environ.get("OPENAI_API_KEY")
+    return OpenAICompatibleBackend(base_url, str(model), api_key=key, **options)
 
 
 def _local(model: str | Path | None, adapter: str | Path | None, options: dict[str, Any]) -> Backend:

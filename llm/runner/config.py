@@ -17,11 +17,11 @@ __all__ = ["BACKENDS", "IDENTITY_FIELDS", "LEGACY_IDENTITY", "RunConfig"]
 #: and the batch size only changes how fast greedy answers come.
 IDENTITY_FIELDS = (
     "backend", "engine", "model", "base_url", "adapter", "guided", "guide", "prompt", "max_tokens",
-    "categories", "subcategories", "ids",
+    "categories", "subcategories", "ids", "fewshot",
 )  # fmt: skip
 
 #: What a result file written before a field existed meant by it (every earlier local run used transformers).
-LEGACY_IDENTITY = {"engine": "transformers"}
+LEGACY_IDENTITY = {"engine": "transformers", "fewshot": []}
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,8 @@ class RunConfig:
     """Prompts sent to the backend per call (the local backend decodes them together)."""
     evalset: Path | None = None
     """A JSONL evaluation set in the packaged set's format (None: the packaged 133-item set)."""
+    fewshot: tuple[str, ...] = ()
+    """Few-shot candidate ids (``llm/fewshot/pool.jsonl``) appended to the system prompt, in order."""
 
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "backend", self.backend, f"one of {', '.join(BACKENDS)}")
@@ -71,6 +73,10 @@ class RunConfig:
         _check(1 <= self.max_tokens <= 4096, "max_tokens", self.max_tokens, "within 1..4096")
         _check(1 <= self.batch <= 256, "batch", self.batch, "within 1..256")
         _check(self.limit is None or self.limit >= 1, "limit", self.limit, "at least 1")
+        if self.fewshot:
+            from ..fewshot.pool import examples_for  # lazy: the few-shot search imports the runner
+
+            examples_for(self.fewshot)  # an unknown id raises UnknownSet here, before a model loads
         if self.backend == "openai":
             _check(bool(self.model), "model", self.model, "a model name for the openai backend")
             _check(bool(self.base_url), "base_url", self.base_url, "a URL for the openai backend")
@@ -94,7 +100,8 @@ class RunConfig:
         name = model or "SmolLM2-135M"
         if self.adapter:
             name += f"+{Path(self.adapter).name}"
-        return f"{name} {self.prompt} {self.guide if self.guided else 'unguided'}"
+        shots = f" +{len(self.fewshot)}-shot" if self.fewshot else ""
+        return f"{name} {self.prompt}{shots} {self.guide if self.guided else 'unguided'}"
 
 
 def _check(ok: bool, field: str, value: object, expected: str) -> None:

@@ -7,17 +7,21 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .aggregate import Summary, summarize
-from .charts import grouped_bars
+from .charts import grouped_bars, per_group_chart
 from .results import ResultFile
 
 __all__ = ["CHARTS", "write_report"]
 
 #: The chart files of a report, each like a figure of the thesis.
 CHARTS = {
-    "parsability.png": "Parsability of the outputs per run (like thesis figures 5.3 and 5.4)",
-    "score.png": "Mean evaluation score per run (like thesis figure 5.5)",
-    "score_by_category.png": "Mean evaluation score per category (like thesis figure 5.6)",
-    "score_by_subcategory.png": "Mean evaluation score per subcategory",
+    "parsability.png": "Parsability: the share of each run's outputs that parse as a response of the "
+    "vocabulary (like thesis figures 5.3 and 5.4)",
+    "score.png": "Mean evaluation score of each run over its items, unparsable outputs counted as 0 "
+    "(like thesis figure 5.5)",
+    "score_by_category.png": "Mean evaluation score per category: one bar per run for up to three runs, "
+    "otherwise a heatmap with one row per run and the score in each cell (like thesis figure 5.6)",
+    "score_by_subcategory.png": "Mean evaluation score per subcategory: bars for up to three runs, "
+    "otherwise a heatmap with one row per run",
 }
 
 _SAMPLE_CHARS = 160
@@ -70,8 +74,8 @@ def _charts(summaries: list[Summary], out: Path) -> None:
     ):
         names = list(dict.fromkeys(n for s in summaries for n in getattr(s, key)))
         series = {s.label: [_mean(getattr(s, key), n) for n in names] for s in summaries}
-        grouped_bars(out / chart, title=f"Evaluation score per {key[:-3]}y", ylabel="mean score",
-                     groups=names, series=series, ymax=1, horizontal=horizontal)  # fmt: skip
+        per_group_chart(out / chart, title=f"Evaluation score per {key[:-3]}y", groups=names,
+                        series=series, horizontal=horizontal)  # fmt: skip
 
 
 def _mean(groups: dict, name: str) -> float:

@@ -83,7 +83,10 @@ def open_result_file(config: RunConfig, *, planned: int) -> ResultFile:
 
 async def _run_batch(config: RunConfig, backend: Backend, batch: list[EvalItem], out: ResultFile) -> None:
     environment = Environment.of(DEFAULT_LOCATIONS)
-    settings = ChoiceSettings(n=1, prompt=config.prompt, max_tokens=config.max_tokens)
+    from ..fewshot.pool import examples_for  # lazy: the few-shot search imports the runner
+
+    examples = examples_for(config.fewshot)
+    settings = ChoiceSettings(n=1, prompt=config.prompt, max_tokens=config.max_tokens, examples=examples)
     requests = [GenerationRequest(chat_for(item.prompt, environment, settings), 0.0) for item in batch]
     started = time.perf_counter()
     try:

@@ -1,13 +1,24 @@
-"""The chatbot of thesis §4.2: one figure-4.2 state machine per chat session, over the LLM service."""
+"""The chatbot of thesis §4.2: one figure-4.2 state machine per chat session, over the LLM service.
+
+With a store, each session (state, offered choices, transcript) is kept in the
+``chat_sessions`` collection as it changes; :meth:`ChatService.send` returns
+only once the change is committed, and :meth:`ChatService.start` brings the
+sessions back (each with a fresh idle timeout). A session a restart caught
+generating or evaluating comes back in ``start``, saying so.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import logging
 import secrets
 from collections import OrderedDict
 
+from txrobot.services.durable import Durable
 from txrobot.services.exceptions import ServiceError
 from txrobot.services.llm import LLMService, RequestRecord, RequestState
 from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.store import Store
 
 from .config import ChatConfig
 from .exceptions import EmptyMessage, InvalidChatTransition, TooManySessions, UnknownSession
@@ -17,19 +28,47 @@ from .replies import GREETING, QUIT_REPLY, choose_prompt, execution_text, no_cho
 from .session import ChatSession
 from .states import ChatState
 
-__all__ = ["ChatService"]
+__all__ = ["COLLECTION", "ChatService"]
+
+COLLECTION = "chat_sessions"
+_RESTARTED = "The gateway restarted before this was answered; send your request again."
+
+log = logging.getLogger(__name__)
 
 
 class ChatService:
     """Chat sessions keyed by id, each with its own state; all share the one LLM service."""
 
     def __init__(
-        self, llm: LLMService, config: ChatConfig | None = None, *, clock: Clock | None = None
+        self,
+        llm: LLMService,
+        config: ChatConfig | None = None,
+        *,
+        clock: Clock | None = None,
+        store: Store | None = None,
     ) -> None:
+        """``store``: where the sessions are kept; :meth:`start` restores them."""
         self.llm = llm
         self.config = config or ChatConfig()
         self._clock = clock or MonotonicClock()
         self._sessions: OrderedDict[str, ChatSession] = OrderedDict()
+        self._durable = Durable(store, COLLECTION)
+        self._restored = False
+        self._restoring = asyncio.Lock()
+
+    async def start(self) -> None:
+        """Bring back the stored sessions (idempotent; :meth:`send` does it too if nobody did)."""
+        async with self._restoring:
+            if self._restored:
+                return
+            self._restored = True
+            if self._durable.kept:
+                await self.llm.start()  # the requests first: a restored chat may point at one
+                await self._restore()
+
+    async def commit(self) -> None:
+        """Return once every change to the sessions so far is committed (before acknowledging it)."""
+        await self._durable.commit()
 
     def create(self) -> ChatSession:
         """A new session in ``start``, greeted."""
@@ -42,6 +81,7 @@ class ChatService:
         session = ChatSession(secrets.token_urlsafe(16), self._clock.now(), self.config.max_transcript)
         session.say("bot", GREETING)
         self._sessions[session.id] = session
+        self._save(session)
         return session
 
     def get(self, session_id: str) -> ChatSession:
@@ -58,25 +98,31 @@ class ChatService:
         """Forget a session."""
         self.get(session_id)
         del self._sessions[session_id]
+        self._durable.drop(session_id)
 
     def __len__(self) -> int:
         return len(self._sessions)
 
     async def send(self, session_id: str, text: str) -> ChatSession:
         """Handle one line from the user, as figure 4.2 says for the session's state."""
+        await self.start()
         session = self.get(session_id)
         text = self._check(text)
-        if session.state is ChatState.START:
-            await self._instruct(session, text)
-        elif session.state is ChatState.CHOOSING:
-            await self._answer_choice(session, text)
-        else:
+        if session.state not in (ChatState.START, ChatState.CHOOSING):
             raise InvalidChatTransition(
                 f"send: chat {session.id} is {session.state.value}; wait for the answer",
                 session=session.id,
                 state=session.state.value,
                 call="send",
             )
+        try:
+            if session.state is ChatState.START:
+                await self._instruct(session, text)
+            else:
+                await self._answer_choice(session, text)
+        finally:
+            self._save(session)  # whatever became of it (answered, refused, cut off)
+            await self._durable.commit()  # acknowledged only once committed
         return session
 
     async def pick(self, session_id: str, number: int) -> ChatSession:
@@ -89,6 +135,7 @@ class ChatService:
         record = await self.llm.submit(text)  # raises (Busy, ...) before anything changed
         session.move(ChatState.GENERATING, "send")
         session.say("user", text, request=record.id)
+        self._save(session)  # a restart while generating finds the line and says it was cut off
         try:
             record = await self.llm.wait(record.id, timeout=self.config.generation_timeout_s)
         except BaseException:  # cancelled (client gone, shutdown): never leave the chat stuck generating
@@ -127,6 +174,7 @@ class ChatService:
         request = session.request
         assert request is not None  # choosing always has a request
         session.move(ChatState.EVALUATING, "send")
+        self._save(session)
         try:
             execution = await self.llm.choose(request, session.choices[number - 1].index)
         except ServiceError as exc:
@@ -158,6 +206,28 @@ class ChatService:
             return f"The language model did not answer within {seconds:g} s. Try again."
         return no_choices_text(record)
 
+    def _save(self, session: ChatSession) -> None:
+        if session.id in self._sessions:  # a closed or expired session stays gone
+            self._durable.save(session.id, session.doc())
+
+    async def _restore(self) -> None:
+        """Bring back the kept sessions; one a restart cut off mid-answer is back in ``start``."""
+        now = self._clock.now()
+        for key, doc in (await self._durable.load()).items():
+            if key in self._sessions:
+                continue
+            try:
+                session = ChatSession.from_doc(doc, now, self.config.max_transcript)
+            except (ValueError, KeyError, TypeError) as exc:
+                log.warning("stored chat session is not readable and was dropped: %s", exc)
+                self._durable.drop(key)
+                continue
+            self._sessions[key] = session
+            if session.state in (ChatState.GENERATING, ChatState.EVALUATING):
+                session.interrupt(_RESTARTED)
+                self._save(session)
+        await self._durable.commit()
+
     def _check(self, text: object) -> str:
         if not isinstance(text, str) or not text.strip():
             raise EmptyMessage("the message is empty", field="text")
@@ -174,3 +244,4 @@ class ChatService:
             if oldest.last_active > deadline:
                 break
             del self._sessions[oldest.id]
+            self._durable.drop(oldest.id)

@@ -72,6 +72,33 @@ class ChatSession:
         self._transcript.append(message)
         return message
 
+    def doc(self) -> dict[str, Any]:
+        """The session as the store keeps it (JSON); :meth:`from_doc` reads it back."""
+        return {
+            "id": self.id,
+            "state": self.state.value,
+            "request": self.request,
+            "choices": [choice.model_dump(mode="json") for choice in self.choices],
+            "seq": self._seq,
+            "messages": [message.model_dump(mode="json") for message in self._transcript],
+        }
+
+    @classmethod
+    def from_doc(cls, doc: dict[str, Any], now: float, max_transcript: int) -> ChatSession:
+        """A session read back from the store (``now``: its idle time starts again)."""
+        session = cls(str(doc["id"]), now, max_transcript)
+        session.state = ChatState(doc["state"])
+        session.request = doc.get("request")
+        session.choices = [Choice.model_validate(choice) for choice in doc.get("choices", [])]
+        session._transcript.extend(ChatMessage.model_validate(m) for m in doc.get("messages", []))
+        session._seq = max([int(doc.get("seq", 0))] + [m.seq for m in session._transcript])
+        return session
+
+    def interrupt(self, text: str) -> None:
+        """Back to ``start`` after a restart cut off the work in progress, saying so."""
+        self.say("bot", text, MessageKind.ERROR, request=self.request)
+        self.state, self.request, self.choices = ChatState.START, None, []
+
     def view(self) -> ChatSessionView:
         """A snapshot for the API."""
         return ChatSessionView(

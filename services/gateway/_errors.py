@@ -21,6 +21,7 @@ from txrobot.services.exceptions import (
     Unavailable,
 )
 from txrobot.shared.bus import BusError
+from txrobot.shared.store import EventsExpired, StoreError
 
 from .schemas import ErrorBody, ErrorDetail
 
@@ -74,6 +75,13 @@ async def _service_error(request: Request, exc: ServiceError) -> JSONResponse:
     return error_response(status_of(exc), type(exc).__name__, exc.message, _field_of(exc.context))
 
 
+async def _store_error(request: Request, exc: StoreError) -> JSONResponse:
+    if isinstance(exc, EventsExpired):
+        return error_response(410, "EventsExpired", exc.message, "after")
+    log.error("store error on %s %s: %s", request.method, request.url.path, exc)
+    return error_response(503, type(exc).__name__, exc.message)
+
+
 async def _bus_error(request: Request, exc: BusError) -> JSONResponse:
     return error_response(422, type(exc).__name__, str(exc), "type")
 
@@ -99,9 +107,7 @@ async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResp
         405: "MethodNotAllowed",
         413: "BodyTooLarge",
         415: "UnsupportedMediaType",
-    }.get(
-        exc.status_code, "HTTPError"
-    )
+    }.get(exc.status_code, "HTTPError")
     response = error_response(exc.status_code, kind, str(exc.detail))
     if exc.headers:
         response.headers.update(exc.headers)
@@ -128,6 +134,7 @@ def install_error_handlers(app: FastAPI) -> None:
     """Register the handlers on ``app``."""
     app.add_exception_handler(ServiceError, _service_error)
     app.add_exception_handler(BusError, _bus_error)
+    app.add_exception_handler(StoreError, _store_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(Exception, _unexpected)

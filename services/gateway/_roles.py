@@ -44,6 +44,7 @@ ROUTE_ROLES: Final[dict[tuple[str, str], Need]] = {
     ("POST", "/triggers"): _O,
     ("DELETE", "/triggers/{trigger_id}"): _O,
     ("POST", "/events"): _O,
+    ("GET", "/events"): READ,
     ("GET", "/parameters"): READ,
     ("GET", "/parameters/{name}"): READ,
     ("PUT", "/parameters/{name}"): _A,

@@ -45,7 +45,10 @@ def chat_of(request: Request) -> ChatService:
 @router.post("/chat/sessions", response_model=ChatSessionView, status_code=201)
 async def create_session(request: Request) -> ChatSessionView:
     """Open a chat session (state ``start``, greeted); its id is the key to it."""
-    return chat_of(request).create().view()
+    chat = chat_of(request)
+    session = chat.create()
+    await chat.commit()  # acknowledged only once committed
+    return session.view()
 
 
 @router.get("/chat/sessions/{session_id}", response_model=ChatSessionView)
@@ -72,7 +75,9 @@ async def pick_choice(request: Request, session_id: str, body: ChatPick) -> Chat
 @router.delete("/chat/sessions/{session_id}", status_code=204, response_class=Response)
 async def close_session(request: Request, session_id: str) -> Response:
     """Forget a session."""
-    chat_of(request).close(session_id)
+    chat = chat_of(request)
+    chat.close(session_id)
+    await chat.commit()
     return Response(status_code=204)
 
 

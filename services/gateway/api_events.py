@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 
 from txrobot.services.exceptions import InvalidArgument, UnknownEventType
 from txrobot.shared.catalogue import Catalogue
@@ -13,7 +13,7 @@ from txrobot.shared.models import Event
 
 from ._deps import plane_of
 from ._errors import ERROR_RESPONSES
-from .schemas import EventRequest
+from .schemas import ErrorBody, EventPage, EventRequest, LoggedEventView
 
 __all__ = ["check_publishable", "router"]
 
@@ -43,3 +43,28 @@ async def publish_event(request: Request, body: EventRequest) -> Event:
         plane.catalogue, body.type, body.payload, request.app.state.config.max_event_payload_bytes
     )
     return await plane.bus.publish(body.type, body.payload, source="api")
+
+
+@router.get(
+    "/events",
+    response_model=EventPage,
+    responses={410: {"model": ErrorBody, "description": "Events after that id were dropped by retention"}},
+)
+async def list_events(
+    request: Request,
+    after: int = Query(0, ge=0, le=2**62, description="Return events with ids above this one"),
+    limit: int = Query(100, ge=1, le=1000, description="Most events in the page"),
+) -> EventPage:
+    """A page of the event log, oldest first; page on with ``after=`` the last id returned.
+
+    Liveness (poses, task progress) is not logged. ``410`` when retention dropped events after ``after``.
+    """
+    log = plane_of(request).events
+    if log is None:
+        raise InvalidArgument("this gateway keeps no event log (its bus is not in-process)", field="after")
+    events = await log.page(after, limit)
+    return EventPage(
+        events=[LoggedEventView.of(e) for e in events],
+        last_id=log.last_id,
+        oldest_id=await log.oldest_id(),
+    )

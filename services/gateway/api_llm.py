@@ -46,6 +46,13 @@ class LLMStatus(BaseModel):
     backend: str
     loaded: bool | None
     settings: dict
+    dialect: str | None = Field(
+        None, description="OpenAI-compatible servers: how schemas are sent (None: not yet detected)."
+    )
+    constrained: bool | None = Field(
+        None, description="OpenAI-compatible servers: whether the server constrains answers to the schema."
+    )
+    note: str | None = Field(None, description="Why answers are unconstrained, or when the dialect is known.")
 
 
 def llm_of(request: Request) -> LLMService:
@@ -109,6 +116,7 @@ async def status(request: Request) -> LLMStatus:
     """Which backend answers and with what defaults."""
     service = llm_of(request)
     settings = service.config.choices
+    structured = getattr(service.backend, "structured_output", None) or {}
     return LLMStatus(
         backend=type(service.backend).__name__,
         loaded=getattr(service.backend, "loaded", None),
@@ -119,6 +127,9 @@ async def status(request: Request) -> LLMStatus:
             "guided": settings.guided,
             "prompt": settings.prompt,
         },
+        dialect=structured.get("dialect"),
+        constrained=structured.get("constrained"),
+        note=structured.get("note"),
     )
 
 

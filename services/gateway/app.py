@@ -29,6 +29,7 @@ from ._auth import TokenStore
 from ._deps import plane_of
 from ._errors import install_error_handlers
 from ._limits import BodyGuard, TokenGate
+from ._links import install_links
 from ._rate import RateLimit
 from .config import GatewayConfig
 from .schemas import Health
@@ -75,6 +76,7 @@ def create_app(plane: ControlPlane, token: str | TokenStore, config: GatewayConf
     app.include_router(api_admin.whoami_router)
     app.add_api_websocket_route("/ws", events_socket)
     _serve_webui(app)
+    install_links(app)  # the published schema says which answer feeds which operation
 
     @app.get("/health", response_model=Health, tags=["health"])
     async def health(request: Request) -> Health:

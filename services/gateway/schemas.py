@@ -18,7 +18,9 @@ __all__ = [
     "AbortRequest",
     "ErrorBody",
     "ErrorDetail",
+    "EventPage",
     "EventRequest",
+    "LoggedEventView",
     "Health",
     "ParameterValue",
     "TransactionRequest",
@@ -70,6 +72,34 @@ EventRequest = input_model(
     name="EventRequest",
     examples=[{"type": "PersonFall", "payload": {"x_cm": 700.0, "y_cm": 300.0}}],
 )
+
+
+class LoggedEventView(BaseModel):
+    """One entry of the event log."""
+
+    id: int = Field(description="The event's id: its bus sequence number, never reused")
+    type: str
+    payload: dict[str, Any]
+    source: str
+    timestamp: float = Field(description="Wall-clock seconds since the epoch when it was published")
+
+    @classmethod
+    def of(cls, event: Any) -> LoggedEventView:
+        return cls(
+            id=event.id,
+            type=event.type,
+            payload=event.payload,
+            source=event.source,
+            timestamp=event.timestamp,
+        )
+
+
+class EventPage(BaseModel):
+    """A page of the event log."""
+
+    events: list[LoggedEventView]
+    last_id: int = Field(description="The id of the newest event published (a page ends at or below it)")
+    oldest_id: int = Field(description="The oldest id still kept (0: the log is empty)")
 
 
 class ParameterValue(BaseModel):

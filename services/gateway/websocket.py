@@ -1,7 +1,10 @@
 """The event websocket at ``/ws``.
 
 Authenticate with ``Authorization: Bearer TOKEN`` or ``?token=TOKEN`` (a viewer token at least;
-publishing needs an operator token; see ``_roles.py``); ``?topics=a.*,b`` subscribes at once.
+publishing needs an operator token; see ``_roles.py``); ``?topics=a.*,b`` subscribes at once, and
+``&after=ID`` first replays the logged events after that id (``"replayed": true``), then goes on
+live with nothing missed and nothing twice. An id older than the log's retention is answered with
+``{"op": "error", "expired": true, ...}`` and the live stream.
 Messages are JSON objects with an ``op``:
 
 client → server
@@ -10,7 +13,8 @@ client → server
     ``{"op": "publish", "type": T, "payload": {...}}`` (answered ``{"op": "published", "seq": N}``),
     ``{"op": "ping"}`` (answered ``{"op": "pong"}``).
 server → client
-    ``{"op": "event", "event": {type, payload, source, seq, timestamp}}`` in publication order;
+    ``{"op": "event", "event": {id, type, payload, source, seq, timestamp}}`` in publication order
+    (``id`` = ``seq``: the event log's id, never reused; a logged event is sent once committed);
     ``{"op": "error", "message": ...}`` for a bad message (the connection stays open): not strict
     JSON (nested over 64 levels, a lone surrogate), an unknown op, a publish without the role...
 
@@ -29,8 +33,10 @@ from typing import Any
 
 from fastapi import WebSocket, WebSocketDisconnect
 
+from txrobot.services.eventlog import EventLog
 from txrobot.services.exceptions import ServiceError
 from txrobot.shared.bus import BusError, Overflow, Subscription, SubscriptionClosed, SubscriptionOverflow
+from txrobot.shared.store import EventsExpired, LoggedEvent
 
 from ._auth import Principal, Role
 from ._json import strict_loads
@@ -58,6 +64,12 @@ async def events_socket(websocket: WebSocket) -> None:
     await websocket.accept()
     connection = _Connection(websocket, principal)
     try:
+        after = websocket.query_params.get("after")
+        if after is not None:
+            try:
+                connection.resume_after(after)
+            except ValueError as exc:
+                await websocket.send_json({"op": "error", "message": f"after: {exc}"})
         initial = [t for t in websocket.query_params.get("topics", "").split(",") if t]
         if initial:
             try:
@@ -79,6 +91,17 @@ class _Connection:
         self.sub: Subscription = self.app.state.plane.bus.subscribe(
             _IDLE, maxsize=config.ws_queue_size, overflow=Overflow.DISCONNECT, owner=None
         )
+        self.log: EventLog | None = self.app.state.plane.events
+        self._after: int | None = None
+        self._through: int | None = None
+
+    def resume_after(self, text: str) -> None:
+        """Replay from the log what came after event ``text`` before the live events."""
+        if self.log is None:
+            raise ValueError("this gateway keeps no event log")
+        if not text.isdigit() or len(text) > 18:
+            raise ValueError(f"an event id (a non-negative integer) expected, got {text[:40]!r}")
+        self._after = int(text)
 
     async def run(self) -> None:
         sender = asyncio.create_task(self._send_events())
@@ -107,15 +130,22 @@ class _Connection:
         if len(wanted) > _MAX_TOPICS:
             raise ValueError(f"at most {_MAX_TOPICS} topics per connection")
         self.sub.set_patterns(tuple(wanted) or (_IDLE,))
+        if self._after is not None and self._through is None and self.log is not None:
+            self._through = self.log.last_id  # before any await: later events reach self.sub
         self.topics = wanted
         await self.ws.send_json({"op": "subscribed", "topics": self.topics})
 
     async def _send_events(self) -> None:
         try:
+            through = await self._replay()
             async for event in self.sub:
                 if not self.app.state.tokens.valid(self.principal.id):
                     await self.ws.close(code=1008, reason="the token was revoked")
                     return
+                if event.seq <= through:
+                    continue  # replayed already
+                if self.log is not None:
+                    await self.log.durable(event)  # never show an event the log could still lose
                 await self.ws.send_text(_event_json(event))
         except SubscriptionOverflow:
             # A client that reads nothing cannot take the close frame either: don't wait for it.
@@ -124,6 +154,20 @@ class _Connection:
                     await self.ws.close(code=1013, reason=f"too slow: over {self.sub.maxsize} events queued")
         except SubscriptionClosed:
             return
+
+    async def _replay(self) -> int:
+        """Send the logged events after the requested id; returns the last id replayed (0: none)."""
+        if self._after is None or self.log is None:
+            return 0
+        if self._through is None:  # no topics yet: nothing to replay
+            self._through = self.log.last_id
+        through, patterns = self._through, tuple(self.topics)
+        try:
+            async for logged in self.log.replay(self._after, patterns, through=through):
+                await self.ws.send_text(_logged_json(logged))
+        except EventsExpired as exc:
+            await self.ws.send_json({"op": "error", "expired": True, "message": exc.message})
+        return through
 
     async def _receive(self) -> None:
         while True:
@@ -167,10 +211,24 @@ class _Connection:
 
 def _event_json(event: Any) -> str:
     body = {
+        "id": event.seq,
         "type": event.type,
         "payload": event.payload,
         "source": event.source,
         "seq": event.seq,
         "timestamp": event.timestamp,
+    }
+    return json.dumps({"op": "event", "event": body}, default=str)
+
+
+def _logged_json(event: LoggedEvent) -> str:
+    body = {
+        "id": event.id,
+        "type": event.type,
+        "payload": event.payload,
+        "source": event.source,
+        "seq": event.id,
+        "timestamp": event.timestamp,
+        "replayed": True,
     }
     return json.dumps({"op": "event", "event": body}, default=str)

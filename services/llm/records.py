@@ -73,6 +73,17 @@ class RequestRecord(BaseModel):
             )
         self.state = target
 
+    @property
+    def interrupted(self) -> bool:
+        """Whether work on it was in progress (generating or evaluating), so a restart cut it off."""
+        return self.state in (RequestState.GENERATING, RequestState.EVALUATING)
+
+    def fail_restarted(self, reason: str) -> None:
+        """Mark a request a restart cut off as failed (outside the lifecycle: its work is lost)."""
+        self.state = RequestState.FAILED
+        self.error = reason
+        self.message = f"The request was cut off: {reason}. Send it again."
+
     def fill(self, result: ChoiceSet) -> None:
         """Take the generated choices."""
         self.choices = [choice.model_copy(deep=True) for choice in result.choices]

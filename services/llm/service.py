@@ -4,6 +4,13 @@ It owns the user requests and their choices. It reaches the rest of the
 control plane only through the bus (events ``llm.*``) and the async APIs of
 the transaction and trigger services, the world view (named locations) and,
 where present, the evaluation service (the digital twin).
+
+With a store, every request record (text, choices, rejected answers,
+executions with their verdicts, state) is kept in the ``llm_requests``
+collection as it changes; the API-facing calls return only once the change
+is committed, and :meth:`LLMService.start` brings the records back. A request
+a restart cut off (generating or evaluating) comes back ``failed`` with the
+reason ``"gateway restarted"``.
 """
 
 from __future__ import annotations
@@ -11,15 +18,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
+import logging
 from collections import OrderedDict
 from typing import Any
 
 from txrobot.llm import BackendError, Environment, translate
 from txrobot.llm.backends import Backend
-from txrobot.llm.choices import ChoiceSet, ChoiceSettings, generate_choices
+from txrobot.llm.choices import ChoiceSettings, generate_choices
+from txrobot.services.durable import Durable
 from txrobot.services.exceptions import InvalidArgument, ServiceError
 from txrobot.shared.bus import Bus
 from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.store import Store
 from txrobot.shared.timestamps import wall_time
 
 from ._plan import Plan, plan_of, register_plan
@@ -28,7 +38,13 @@ from .config import LLMServiceConfig
 from .exceptions import Busy, NoSuchChoice, TwinUnavailable, UnknownRequest
 from .records import Execution, RequestRecord, RequestState
 
-__all__ = ["LLMService"]
+__all__ = ["COLLECTION", "RESTART_REASON", "LLMService"]
+
+COLLECTION = "llm_requests"
+RESTART_REASON = "gateway restarted"
+_PREFIX = "request-"
+
+log = logging.getLogger(__name__)
 
 
 class LLMService:
@@ -45,18 +61,31 @@ class LLMService:
         evaluator: Evaluator | None = None,
         clock: Clock | None = None,
         config: LLMServiceConfig | None = None,
+        store: Store | None = None,
     ) -> None:
+        """``store``: where the request records are kept; :meth:`start` restores them."""
         self._bus, self.backend = bus, backend
         self._transactions, self._triggers, self._world = transactions, triggers, world
         self.evaluator = evaluator
         self._clock = clock or MonotonicClock()
         self.config = config or LLMServiceConfig()
         self._records: OrderedDict[str, RequestRecord] = OrderedDict()
-        self._results: dict[str, ChoiceSet] = {}
         self._generated: dict[str, asyncio.Event] = {}
         self._ids = itertools.count(1)
         self._pending = 0
         self._tasks: set[asyncio.Task] = set()
+        self._durable = Durable(store, COLLECTION)
+        self._restored = False
+        self._restoring = asyncio.Lock()
+
+    async def start(self) -> None:
+        """Bring back the stored requests (idempotent; the async calls do it too if nobody did)."""
+        async with self._restoring:
+            if self._restored:
+                return
+            self._restored = True
+            if self._durable.kept:
+                await self._restore()
 
     def environment(self) -> Environment:
         """What answers are checked against now: the map's named locations."""
@@ -65,15 +94,19 @@ class LLMService:
     async def submit(self, text: str, *, settings: ChoiceSettings | None = None) -> RequestRecord:
         """Accept a request and start generating its choices in the background."""
         text = self._check_text(text)
+        await self.start()
         if self._pending >= self.config.max_pending:
             raise Busy(f"{self._pending} requests are generating; try again later", limit=self._pending)
-        record = RequestRecord(id=f"request-{next(self._ids)}", text=text, created_at=wall_time())
+        n = next(self._ids)
+        self._durable.count(n)  # ids are never reused, across restarts too
+        record = RequestRecord(id=f"{_PREFIX}{n}", text=text, created_at=wall_time())
         self._remember(record)
         self._pending += 1
         await self._publish("llm.request.received", record)
         task = asyncio.create_task(self._generate(record, settings or self.config.choices))
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
+        await self._durable.commit()  # acknowledged only once committed
         return record
 
     async def request(self, text: str, *, settings: ChoiceSettings | None = None) -> RequestRecord:
@@ -83,6 +116,7 @@ class LLMService:
 
     async def wait(self, request_id: str, timeout: float | None = None) -> RequestRecord:
         """The request once it has left ``generating`` (or as it is after ``timeout``)."""
+        await self.start()
         record = self.get(request_id)
         generated = self._generated.get(request_id)
         if record.state is RequestState.GENERATING and generated is not None:
@@ -104,32 +138,41 @@ class LLMService:
 
     async def choose(self, request_id: str, index: int) -> Execution:
         """Evaluate choice ``index`` on the twin and, if it passes, register it."""
+        await self.start()
         record = self.get(request_id)
-        result = self._results.get(request_id)
-        if record.state is RequestState.READY and (result is None or not 0 <= index < len(result.choices)):
+        if record.state is RequestState.READY and not 0 <= index < len(record.choices):
             raise NoSuchChoice(f"request {request_id} has no choice {index}", request=request_id, index=index)
         record.move(RequestState.EVALUATING, "choose")
-        assert result is not None
         execution = Execution(request=request_id, choice=index)
         record.executions.append(execution)
-        await self._publish("llm.choice.selected", record, choice=index)
+        try:
+            return await self._run_choice(record, execution)
+        finally:
+            await self._durable.commit()  # every outcome (executed, refused, failed) is kept first
+
+    async def _run_choice(self, record: RequestRecord, execution: Execution) -> Execution:
+        self._save(record)
+        await self._publish("llm.choice.selected", record, choice=execution.choice)
         try:
             translation = translate(
-                result.choices[index].response,
+                record.choices[execution.choice].response,
                 priority=self.config.priority,
-                label=request_id,
+                label=record.id,
                 trigger_mode=self.config.trigger_mode,
             )
             plan = plan_of(translation, self._transactions, self._triggers)
             if not await self._evaluate(record, execution, plan):
                 record.move(RequestState.READY, "choose")
+                self._save(record)
                 return execution
             await register_plan(plan, execution, self._transactions, self._triggers)
         except BaseException:
             if record.state is RequestState.EVALUATING:
                 record.move(RequestState.READY, "choose")
+                self._save(record)
             raise
         record.move(RequestState.EXECUTED, "choose")
+        self._save(record)
         await self._publish("llm.executed", record, execution=execution.model_dump(mode="json"))
         return execution
 
@@ -154,28 +197,66 @@ class LLMService:
     def _remember(self, record: RequestRecord) -> None:
         self._records[record.id] = record
         self._generated[record.id] = asyncio.Event()
+        self._save(record)
+        self._forget_oldest()
+
+    def _forget_oldest(self) -> None:
         while len(self._records) > self.config.history:
             old, _ = self._records.popitem(last=False)
-            self._results.pop(old, None)
             self._generated.pop(old, None)
+            self._durable.drop(old)
+
+    def _save(self, record: RequestRecord) -> None:
+        """Submit the record as it is now (call it right before the event announcing the change)."""
+        if record.id in self._records:  # a record the history already forgot stays forgotten
+            self._durable.save(record.id, record.model_dump(mode="json"))
 
     async def _generate(self, record: RequestRecord, settings: ChoiceSettings) -> None:
+        try:
+            await self._produce(record, settings)
+        finally:
+            try:
+                await self._durable.commit()  # a waiter answers only once the outcome is committed
+            finally:
+                self._wake_waiters(record)
+
+    async def _produce(self, record: RequestRecord, settings: ChoiceSettings) -> None:
         try:
             result = await generate_choices(self.backend, record.text, self.environment(), settings)
         except (BackendError, ValueError) as exc:
             record.error = str(exc)
             record.message = f"The language model failed: {exc}"
             record.move(RequestState.FAILED, "generate")
+            self._save(record)
             await self._publish("llm.failed", record, error=record.error)
             return
         finally:
             self._pending -= 1
-            self._wake_waiters(record)
-        self._results[record.id] = result
         record.fill(result)
-        self._wake_waiters(record)
+        self._save(record)  # kept and announced in the same step
         data = record.model_dump(mode="json", by_alias=True, include={"choices", "rejected", "message"})
         await self._publish("llm.choices.ready", record, **data)
+
+    async def _restore(self) -> None:
+        """Bring back the kept records, oldest first; a request a restart cut off becomes failed."""
+        last = await self._durable.counter()
+        records = []
+        for key, doc in (await self._durable.load()).items():
+            try:
+                records.append(RequestRecord.model_validate(doc))
+            except ValueError as exc:
+                log.warning("stored LLM request %s is not readable and was dropped: %s", key, exc)
+                self._durable.drop(key)
+        records.sort(key=lambda r: _number(r.id))
+        for record in records:
+            last = max(last, _number(record.id))
+            self._records[record.id] = record
+            if record.interrupted:
+                record.fail_restarted(RESTART_REASON)
+                self._save(record)
+        self._forget_oldest()
+        self._ids = itertools.count(last + 1)
+        await self._durable.commit()
 
     def _wake_waiters(self, record: RequestRecord) -> None:
         generated = self._generated.get(record.id)
@@ -199,3 +280,9 @@ class LLMService:
     async def _publish(self, topic: str, record: RequestRecord, **extra: Any) -> None:
         payload = {"request": record.id, "state": record.state.value, "text": record.text, **extra}
         await self._bus.publish(topic, payload, source="llm")
+
+
+def _number(request_id: str) -> int:
+    """The sequence number in ``request-N`` (0 for anything else)."""
+    tail = request_id.removeprefix(_PREFIX)
+    return int(tail) if tail.isdigit() else 0

@@ -9,6 +9,7 @@ value and the previous one.
 from __future__ import annotations
 
 import copy
+import logging
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -16,10 +17,14 @@ from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
+from txrobot.services.durable import Durable
 from txrobot.services.exceptions import DuplicateId, InvalidArgument, InvalidParameterValue, UnknownParameter
 from txrobot.shared.bus import Bus
+from txrobot.shared.store import Store
 
 __all__ = ["ParameterService", "ParameterSpec"]
+
+log = logging.getLogger(__name__)
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*(\.[a-z0-9_]+)*$")
 
@@ -41,8 +46,11 @@ class ParameterSpec:
 class ParameterService:
     """Holds parameter values; publishes ``parameter.changed``."""
 
-    def __init__(self, bus: Bus, specs: Iterable[ParameterSpec] = ()) -> None:
+    def __init__(self, bus: Bus, specs: Iterable[ParameterSpec] = (), *, store: Store | None = None) -> None:
+        """``store``: where changed values are kept; :meth:`restore` brings them back."""
         self._bus = bus
+        self._durable = Durable(store, "parameters")
+        self._restored: set[str] = set()
         self._specs: dict[str, ParameterSpec] = {}
         self._adapters: dict[str, TypeAdapter[Any]] = {}
         self._values: dict[str, Any] = {}
@@ -70,18 +78,44 @@ class ParameterService:
         """Validate and store ``value``; returns the stored (validated) value."""
         self._spec(name)
         validated = self._validate(name, self._adapters[name], value)
+        await self._change(name, validated)
+        await self._durable.commit()  # acknowledged only once committed
+        return copy.deepcopy(validated)
+
+    async def restore(self) -> list[str]:
+        """Bring back the stored values (each announced as ``parameter.changed``); returns their names.
+
+        A stored value the declaration no longer accepts is left out (logged), the default stays.
+        """
+        restored = []
+        for name, doc in (await self._durable.load()).items():
+            if name not in self._specs:
+                continue
+            try:
+                validated = self._validate(name, self._adapters[name], doc["value"])
+            except InvalidParameterValue as exc:
+                log.warning("stored value of %s is no longer valid and was not restored: %s", name, exc)
+                continue
+            await self._change(name, validated, keep=False)
+            restored.append(name)
+        self._restored.update(restored)
+        return restored
+
+    def was_restored(self, name: str) -> bool:
+        """Whether :meth:`restore` brought back a stored value of ``name``."""
+        return name in self._restored
+
+    async def _change(self, name: str, validated: Any, *, keep: bool = True) -> None:
         previous = self._values[name]
         self._values[name] = validated
+        value = self._jsonable(name, validated)
+        if keep:
+            self._durable.save(name, {"value": value})  # with the event, in the same commit
         await self._bus.publish(
             "parameter.changed",
-            {
-                "name": name,
-                "value": self._jsonable(name, validated),
-                "previous": self._jsonable(name, previous),
-            },
+            {"name": name, "value": value, "previous": self._jsonable(name, previous)},
             source="parameters",
         )
-        return copy.deepcopy(validated)
 
     async def list(self) -> dict[str, Any]:
         """Every parameter's current value, as JSON-compatible data."""

@@ -19,13 +19,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from collections.abc import Collection, Iterable, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import ValidationError
 
 from txrobot.services._ids import check_id
+from txrobot.services.durable import Durable
 from txrobot.services.exceptions import (
     DuplicateId,
     InvalidArgument,
@@ -41,6 +42,7 @@ from txrobot.shared.bus import Bus, Subscription, SubscriptionClosed
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Lease, Resource, ResourceState, Sharing
+from txrobot.shared.store import Store
 
 __all__ = ["ResourceConfig", "ResourceService"]
 
@@ -71,7 +73,9 @@ class ResourceService:
         catalogue: Catalogue | None = None,
         clock: Clock | None = None,
         config: ResourceConfig | None = None,
+        store: Store | None = None,
     ) -> None:
+        """``store``: where robot registrations and the epoch generation are kept (:meth:`restore`)."""
         self._bus = bus
         self._catalogue = catalogue or default_catalogue()
         self._clock = clock or MonotonicClock()
@@ -83,6 +87,10 @@ class ResourceService:
         self._tasks: list[asyncio.Task[None]] = []
         self._retired_epochs: dict[str, int] = {}
         self._unreachable: dict[str, str] = {}
+        self._durable = Durable(store, "robots")
+        self.epoch_floor = 0
+        """Where a resource new to this process starts its epochs: above every epoch of earlier runs."""
+        self._listeners: list[Callable[[str], None]] = []
 
     # -- lifecycle -------------------------------------------------------
 
@@ -121,6 +129,16 @@ class ResourceService:
         self._validate_config(seconds, self.config.check_interval)
         self.config.heartbeat_timeout = float(seconds)
 
+    def watch(self, listener: Callable[[str], None]) -> None:
+        """Call ``listener(resource_id)`` whenever a resource is added, removed, changes state, or
+        gains or loses a lease.
+
+        It is called synchronously, before the change's event is published, so a scheduler that
+        keeps its own view learns of every change even when it reads no events; it must be cheap
+        and must not raise.
+        """
+        self._listeners.append(listener)
+
     # -- registration and heartbeats -------------------------------------
 
     async def register_robot(
@@ -148,23 +166,48 @@ class ResourceService:
             entry = self._entries.get(spec.id)
             if entry is None:
                 # A returning resource continues its epochs, so old leases stay fenced off.
-                epoch = self._retired_epochs.pop(spec.id, 0)
+                epoch = max(self._retired_epochs.pop(spec.id, 0), self.epoch_floor)
                 entry = self._entries[spec.id] = _Entry(
                     spec.model_copy(update={"holders": [], "epoch": epoch})
                 )
             entry.resource.state = state
             entry.resource.last_heartbeat = now
+            self._changed(spec.id)
             registered.append(entry.resource.model_copy(deep=True))
         removed = [self._retire(rid) for rid in sorted(dropped)]
         self._robots[robot] = [spec.id for spec in specs]
         self._last_heartbeat[robot] = now
+        self._durable.save(robot, {"resources": [_spec_doc(r) for r in registered]})
         await self._publish("robot.registered", robot=robot, resources=[r.id for r in registered])
         for resource in removed:
             await self._publish("resource.removed", resource=self._dump(resource))
         for resource in registered:
             await self._publish("resource.registered", resource=self._dump(resource))
             await self._publish(f"resource.{state.value}", resource=self._dump(resource))
+        await self._durable.commit()  # the robot's reply waits for the registration to be kept
         return registered
+
+    async def restore(self) -> None:
+        """Start a new epoch generation and bring back the registered robots (offline until they
+        register again).
+
+        Each start of the service is a generation; epochs of resources new to it start at
+        ``generation << 32``, so they are above every epoch any earlier run handed out and robot
+        nodes that kept their fences accept the new leases.
+        """
+        generation = await self._durable.counter("generation")
+        self._durable.count(generation + 1, "generation")
+        self.epoch_floor = generation << 32
+        for robot, doc in (await self._durable.load()).items():
+            if robot in self._robots:
+                continue
+            specs = [Resource.model_validate(r) for r in doc.get("resources", [])]
+            for spec in specs:
+                update = {"holders": [], "epoch": self.epoch_floor, "state": ResourceState.OFFLINE}
+                self._entries[spec.id] = _Entry(spec.model_copy(update=update))
+                self._changed(spec.id)
+            self._robots[robot] = [spec.id for spec in specs]
+        await self._durable.commit()
 
     async def unregister_robot(self, robot: str) -> None:
         """Remove ``robot`` and its resources; their leases end."""
@@ -173,9 +216,11 @@ class ResourceService:
         self._last_heartbeat.pop(robot, None)
         self._unreachable.pop(robot, None)
         removed = [self._retire(rid) for rid in ids]
+        self._durable.drop(robot)
         for resource in removed:
             await self._publish("resource.removed", resource=self._dump(resource))
         await self._publish("robot.unregistered", robot=robot)
+        await self._durable.commit()
 
     async def heartbeat(self, robot: str) -> None:
         """Record a heartbeat of ``robot``; offline resources come back online."""
@@ -184,11 +229,15 @@ class ResourceService:
         self._last_heartbeat[robot] = now
         if robot in self._unreachable:
             return
+        # last_heartbeat is filled in on reads, so a beat stays cheap; the enum member is read once
+        # (an attribute of an Enum class costs about three local reads on Python 3.11)
+        entries, offline = self._entries, ResourceState.OFFLINE
         revived = []
-        for rid in ids:  # last_heartbeat is filled in on reads: a beat stays cheap
-            resource = self._entries[rid].resource
-            if resource.state is ResourceState.OFFLINE:
+        for rid in ids:
+            resource = entries[rid].resource
+            if resource.state is offline:
                 resource.state = ResourceState.ONLINE
+                self._changed(rid)
                 revived.append(self._dump(resource))
         for payload in revived:
             await self._publish("resource.online", resource=payload)
@@ -220,6 +269,7 @@ class ResourceService:
             resource = self._entries[rid].resource
             if resource.state is not state:
                 resource.state = state
+                self._changed(rid)
                 changed.append(self._dump(resource))
         for payload in changed:
             await self._publish(f"resource.{state.value}", resource=payload)
@@ -240,6 +290,7 @@ class ResourceService:
                 resource = self._entries[rid].resource
                 if resource.state is ResourceState.ONLINE:
                     resource.state = ResourceState.OFFLINE
+                    self._changed(rid)
                     gone.append(resource)
         for resource in gone:
             await self._publish("resource.offline", resource=self._dump(resource))
@@ -264,6 +315,13 @@ class ResourceService:
         """
         resources = [self._copy(entry.resource) for entry in self._entries.values()]
         leases = [lease.model_copy() for entry in self._entries.values() for lease in entry.leases.values()]
+        return resources, leases
+
+    async def snapshot_of(self, resource_ids: Iterable[str]) -> tuple[list[Resource], list[Lease]]:
+        """:meth:`snapshot` of ``resource_ids`` only (ids that no longer exist are left out)."""
+        entries = [entry for rid in resource_ids if (entry := self._entries.get(rid)) is not None]
+        resources = [self._copy(entry.resource) for entry in entries]
+        leases = [lease.model_copy() for entry in entries for lease in entry.leases.values()]
         return resources, leases
 
     async def get(self, resource_id: str) -> Resource:
@@ -392,6 +450,7 @@ class ResourceService:
     def _retire(self, resource_id: str) -> Resource:
         resource = self._entries.pop(resource_id).resource
         self._retired_epochs[resource_id] = resource.epoch
+        self._changed(resource_id)
         return resource
 
     def _lease_request(self, holder: str, resource_ids: Iterable[str]) -> list[_Entry]:
@@ -411,6 +470,7 @@ class ResourceService:
         granted = []
         for entry in entries:
             resource = entry.resource
+            self._changed(resource.id)
             if holder in entry.leases:
                 entry.leases[holder].priority = priority
                 granted.append(entry.leases[holder].model_copy())
@@ -428,6 +488,11 @@ class ResourceService:
     def _release(self, entry: _Entry, holder: str) -> None:
         del entry.leases[holder]
         entry.resource.holders = [h for h in entry.resource.holders if h != holder]
+        self._changed(entry.resource.id)
+
+    def _changed(self, resource_id: str) -> None:
+        for listener in self._listeners:
+            listener(resource_id)
 
     def _entry(self, resource_id: str) -> _Entry:
         entry = self._entries.get(resource_id)
@@ -487,6 +552,11 @@ class ResourceService:
 
     async def _publish(self, topic: str, **payload: Any) -> None:
         await self._bus.publish(topic, payload, source="resource")
+
+
+def _spec_doc(resource: Resource) -> dict[str, Any]:
+    """What is kept of a registered resource: its declaration, not its state."""
+    return resource.model_dump(mode="json", include={"id", "robot", "kind", "sharing"})
 
 
 def _parse_resource(robot: str, data: Mapping[str, Any]) -> Resource:

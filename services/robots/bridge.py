@@ -260,7 +260,12 @@ class RobotBridge:
 
     @_refusing
     async def heartbeat(self, robot: Any) -> None:
-        await self.resources.heartbeat(self._caller(robot))
+        # The hot call: a beat naming the robot its connection is bound to (a name checked as text
+        # when it was bound) costs one context-variable read and one compare; the others go the
+        # checked way, which refuses them or binds the robot in development mode.
+        if robot.__class__ is not str or robot != current_connection().robot:
+            robot = self._caller(robot)
+        await self.resources.heartbeat(robot)
 
     @_refusing
     async def unregisterRobot(self, robot: Any) -> None:

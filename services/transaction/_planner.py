@@ -22,7 +22,10 @@ combination is a beam search of width ``beam``, exact while
 ``per_list ** lists <= beam``. The view caches, per set of needed kinds, the
 robots sorted by the highest priority they would displace, and updates only
 the robots a start touches, so admitting many transactions in one tick
-stays near-linear.
+stays near-linear. The scheduler keeps one view across ticks and applies
+only the resources that changed (:meth:`ResourceView.sync`), which also says
+which kinds became easier to get: what a waiting transaction may now start
+with.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import heapq
 import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from txrobot.shared.models import Lease, Resource, ResourceState, Sharing
 
@@ -58,22 +61,69 @@ class ResourceView:
     holder_resources: dict[str, set[str]] = field(default_factory=lambda: defaultdict(set))
     by_robot_kind: dict[tuple[str, str], list[str]] = field(default_factory=lambda: defaultdict(list))
     robots_by_kind: dict[str, set[str]] = field(default_factory=lambda: defaultdict(set))
-    _picks: dict[tuple[str, str], tuple[float, str]] = field(default_factory=dict)
+    _lease_priority: dict[str, dict[str, int]] = field(default_factory=lambda: defaultdict(dict))
+    _picks: dict[str, dict[str, tuple[float, str]]] = field(default_factory=dict)
+    _candidates: dict[str, dict[tuple[str, ...], Candidate]] = field(default_factory=dict)
     _tables: dict[tuple[str, ...], list[tuple[float, str]]] = field(default_factory=dict)
+    _table_costs: dict[tuple[str, ...], dict[str, float]] = field(default_factory=dict)
 
     @classmethod
     def build(cls, resources: Iterable[Resource], leases: Iterable[Lease]) -> ResourceView:
         view = cls({r.id: r for r in resources})
         for resource in view.resources.values():
             if resource.state is ResourceState.ONLINE:
-                view.by_robot_kind[(resource.robot, resource.kind)].append(resource.id)
-                view.robots_by_kind[resource.kind].add(resource.robot)
+                view._index(resource)
         for lease in leases:
-            view.holder_priority[lease.holder] = max(
-                lease.priority, view.holder_priority.get(lease.holder, -1)
-            )
+            view._lease_priority[lease.holder][lease.resource_id] = lease.priority
             view.holder_resources[lease.holder].add(lease.resource_id)
+        for holder, priorities in view._lease_priority.items():
+            view.holder_priority[holder] = max(priorities.values())
         return view
+
+    def sync(
+        self, resource_ids: Iterable[str], resources: Iterable[Resource], leases: Iterable[Lease]
+    ) -> set[str]:
+        """Apply the current state of ``resource_ids``: ``resources`` are those of them that still
+        exist, ``leases`` all their leases (a :meth:`ResourceService.snapshot_of` of them).
+
+        Returns the kinds of resources that came online, got cheaper to lease (lower blockers) or
+        changed blockers at the same cost: only a transaction needing one of them can have become
+        startable (what only gets dearer, goes offline or goes away blocks more, never less).
+        """
+        ids = set(resource_ids)
+        before = {rid: self._availability(rid) for rid in ids}
+        previous = {rid: self._holders(rid) for rid in ids}
+        robots: set[str] = set()
+        holders: set[str] = set()
+        for rid in ids:
+            old = self.resources.pop(rid, None)
+            if old is None:
+                continue
+            robots.add(old.robot)
+            if old.state is ResourceState.ONLINE:
+                self._unindex(old)
+            for holder in old.holders:
+                self._drop_lease(holder, rid)
+                holders.add(holder)
+        for resource in resources:
+            self.resources[resource.id] = resource
+            robots.add(resource.robot)
+            if resource.state is ResourceState.ONLINE:
+                self._index(resource)
+        for lease in leases:
+            self._lease_priority[lease.holder][lease.resource_id] = lease.priority
+            self.holder_resources[lease.holder].add(lease.resource_id)
+            holders.add(lease.holder)
+        woken = self._reprice(holders, robots)
+        for rid in ids:
+            resource = self.resources.get(rid)
+            if resource is None:
+                continue
+            after = self._availability(rid)
+            if after < before[rid] or (after == before[rid] and self._holders(rid) != previous[rid]):
+                woken.add(resource.kind)
+        self._refresh(robots)
+        return woken
 
     def blockers(self, resource_id: str) -> list[str]:
         """Holders that keep a newcomer from leasing an exclusive resource."""
@@ -87,11 +137,23 @@ class ResourceView:
 
     def pick(self, robot: str, kind: str) -> tuple[float, str]:
         """The robot's cheapest online resource of ``kind``: ``(cost, id)``."""
-        key = (robot, kind)
-        found = self._picks.get(key)
+        picks = self._picks.get(robot)
+        if picks is None:
+            picks = self._picks[robot] = {}
+        found = picks.get(kind)
         if found is None:
-            found = min(((self.cost(rid), rid) for rid in self.by_robot_kind.get(key, ())), default=_NO_PICK)
-            self._picks[key] = found
+            options = self.by_robot_kind.get((robot, kind), ())
+            found = picks[kind] = min(((self.cost(rid), rid) for rid in options), default=_NO_PICK)
+        return found
+
+    def candidate(self, robot: str, kinds: tuple[str, ...]) -> Candidate:
+        """The robot's cheapest resources of ``kinds`` (all online) as an unweighted candidate."""
+        cached = self._candidates.get(robot)
+        if cached is None:
+            cached = self._candidates[robot] = {}
+        found = cached.get(kinds)
+        if found is None:
+            found = cached[kinds] = _candidate(self, [self.pick(robot, kind) for kind in kinds], robot, 0.0)
         return found
 
     def table(self, kinds: tuple[str, ...]) -> list[tuple[float, str]]:
@@ -99,8 +161,9 @@ class ResourceView:
         table = self._tables.get(kinds)
         if table is None:
             robots = set.intersection(*(self.robots_by_kind.get(kind, set()) for kind in kinds))
-            table = sorted((self._robot_cost(robot, kinds), robot) for robot in robots)
-            self._tables[kinds] = table
+            costs = {robot: self._robot_cost(robot, kinds) for robot in robots}
+            table = sorted((cost, robot) for robot, cost in costs.items())
+            self._tables[kinds], self._table_costs[kinds] = table, costs
         return table
 
     def _robot_cost(self, robot: str, kinds: tuple[str, ...]) -> float:
@@ -112,23 +175,89 @@ class ResourceView:
         for rid in resource_ids:
             resource = self.resources[rid]
             for victim in self.blockers(rid):
-                self.holder_resources[victim].discard(rid)
+                self._drop_lease(victim, rid)
             holders = [] if resource.sharing is Sharing.EXCLUSIVE else list(resource.holders)
             resource.holders = [*holders, holder]
             self.holder_resources[holder].add(rid)
+            self._lease_priority[holder][rid] = priority
             touched.add(resource.robot)
         self.holder_priority[holder] = priority
         self._refresh(touched)
 
+    # -- keeping the indexes ---------------------------------------------
+
+    def _index(self, resource: Resource) -> None:
+        self.by_robot_kind[(resource.robot, resource.kind)].append(resource.id)
+        self.robots_by_kind[resource.kind].add(resource.robot)
+
+    def _unindex(self, resource: Resource) -> None:
+        key = (resource.robot, resource.kind)
+        ids = self.by_robot_kind.get(key, [])
+        if resource.id in ids:
+            ids.remove(resource.id)
+        if not ids:
+            self.by_robot_kind.pop(key, None)
+            robots = self.robots_by_kind.get(resource.kind)
+            if robots is not None:
+                robots.discard(resource.robot)
+                if not robots:
+                    del self.robots_by_kind[resource.kind]
+
+    def _drop_lease(self, holder: str, resource_id: str) -> None:
+        held = self.holder_resources.get(holder)
+        if held is not None:
+            held.discard(resource_id)
+        priorities = self._lease_priority.get(holder)
+        if priorities is not None:
+            priorities.pop(resource_id, None)
+
+    def _holders(self, resource_id: str) -> tuple[str, ...]:
+        """The blockers of ``resource_id`` (none for a shared or missing one), in a fixed order."""
+        return tuple(sorted(self.blockers(resource_id))) if resource_id in self.resources else ()
+
+    def _availability(self, resource_id: str) -> float:
+        resource = self.resources.get(resource_id)
+        if resource is None or resource.state is not ResourceState.ONLINE:
+            return math.inf
+        return self.cost(resource_id)
+
+    def _reprice(self, holders: set[str], robots: set[str]) -> set[str]:
+        """Recompute the priorities of ``holders``; adds the robots whose costs change to ``robots``
+        and returns the kinds a lower priority makes cheaper."""
+        woken: set[str] = set()
+        for holder in holders:
+            old = self.holder_priority.get(holder)
+            priorities = self._lease_priority.get(holder)
+            if not priorities:  # a holder without leases is forgotten
+                self._lease_priority.pop(holder, None)
+                self.holder_resources.pop(holder, None)
+                self.holder_priority.pop(holder, None)
+                continue
+            new = self.holder_priority[holder] = max(priorities.values())
+            if new == old:
+                continue
+            for rid in self.holder_resources.get(holder, ()):
+                resource = self.resources.get(rid)
+                if resource is not None:
+                    robots.add(resource.robot)
+                    if old is not None and new < old:
+                        woken.add(resource.kind)
+        return woken
+
     def _refresh(self, robots: set[str]) -> None:
-        for key in [key for key in self._picks if key[0] in robots]:
-            del self._picks[key]
+        """Drop the cached picks of ``robots`` and re-rank them in every table."""
+        for robot in robots:
+            self._picks.pop(robot, None)
+            self._candidates.pop(robot, None)
         for kinds, table in self._tables.items():
-            kept = [entry for entry in table if entry[1] not in robots]
+            costs = self._table_costs[kinds]
             for robot in robots:
+                old = costs.pop(robot, None)
+                if old is not None:
+                    del table[bisect.bisect_left(table, (old, robot))]
                 if all(robot in self.robots_by_kind.get(kind, ()) for kind in kinds):
-                    bisect.insort(kept, (self._robot_cost(robot, kinds), robot))
-            self._tables[kinds] = kept
+                    cost = costs[robot] = self._robot_cost(robot, kinds)
+                    bisect.insort(table, (cost, robot))
 
 
 @dataclass(frozen=True)
@@ -193,23 +322,17 @@ class Planner:
             return self._mixed(view, kinds, priority)
         viable_end = bisect.bisect_left(table, (priority, ""))
         free_end = bisect.bisect_left(table, (FREE + 0.5, ""))
-        free = [robot for _, robot in table[:free_end]]
-        if weight is None:
-            free = free[: self.per_list]
+        if weight is None:  # the first free robots in id order: no need to copy them all
+            free = [robot for _, robot in table[: min(free_end, self.per_list)]]
         else:
-            free = [r for _, r in heapq.nsmallest(self.per_list, ((weight(index, r), r) for r in free))]
+            weighed = ((weight(index, robot), robot) for _, robot in table[:free_end])
+            free = [robot for _, robot in heapq.nsmallest(self.per_list, weighed)]
         chosen = list(free)
         if len(chosen) < self.per_list:
             chosen += [robot for _, robot in table[free_end : min(viable_end, free_end + 4 * self.per_list)]]
-        found = [
-            self._candidate(
-                view,
-                [view.pick(robot, kind) for kind in kinds],
-                robot,
-                weight(index, robot) if weight else 0.0,
-            )
-            for robot in chosen
-        ]
+        found = [view.candidate(robot, kinds) for robot in chosen]
+        if weight is not None:
+            found = [replace(c, weight=(w := weight(index, c.robot)), rank=(*c.rank[:2], w)) for c in found]
         return heapq.nsmallest(self.per_list, found, key=lambda c: c.rank)
 
     def _mixed(self, view: ResourceView, kinds: tuple[str, ...], priority: int) -> list[Candidate]:
@@ -220,35 +343,39 @@ class Planner:
             if best[0] >= priority:
                 return []
             picks.append(best)
-        return [self._candidate(view, picks, "", 0.0)]
-
-    @staticmethod
-    def _candidate(
-        view: ResourceView, picks: list[tuple[float, str]], robot: str, weight: float
-    ) -> Candidate:
-        ids = tuple(rid for _, rid in picks)
-        exclusive = frozenset(rid for rid in ids if view.resources[rid].sharing is Sharing.EXCLUSIVE)
-        victims = frozenset(v for rid in exclusive for v in view.blockers(rid))
-        top = max((cost for cost, _ in picks), default=FREE)
-        return Candidate(ids, exclusive, victims, robot, weight, (len(victims), top, weight))
+        return [_candidate(view, picks, "", 0.0)]
 
     def _combine(self, view: ResourceView, per_list: list[list[Candidate]]) -> Plan | None:
         partials: list[tuple[Candidate, ...]] = [()]
-        for candidates in per_list:
+        last = len(per_list) - 1
+        for step, candidates in enumerate(per_list):
             grown = []
             for partial in partials:
                 used = frozenset().union(*(c.exclusive for c in partial))
                 grown.extend((*partial, c) for c in candidates if not (c.exclusive & used))
             if not grown:
                 return None
-            grown.sort(key=lambda combo: _score(view, combo))
-            partials = grown[: self.beam]
+            if step == last:  # only the best is needed: min keeps the first of equals, as the sort did
+                partials = [min(grown, key=lambda combo: _score(view, combo))]
+            else:
+                grown.sort(key=lambda combo: _score(view, combo))
+                partials = grown[: self.beam]
         best = partials[0]
         dangling, _, weight = _score(view, best)
         return Plan(best, dangling, frozenset().union(*(c.victims for c in best)), weight)
 
 
+def _candidate(view: ResourceView, picks: list[tuple[float, str]], robot: str, weight: float) -> Candidate:
+    ids = tuple(rid for _, rid in picks)
+    exclusive = frozenset(rid for rid in ids if view.resources[rid].sharing is Sharing.EXCLUSIVE)
+    victims = frozenset(v for rid in exclusive for v in view.blockers(rid))
+    top = max((cost for cost, _ in picks), default=FREE)
+    return Candidate(ids, exclusive, victims, robot, weight, (len(victims), top, weight))
+
+
 def _score(view: ResourceView, combo: tuple[Candidate, ...]) -> tuple[int, tuple[int, ...], float]:
+    if not any(c.victims for c in combo):  # the common case: free resources only
+        return 0, (), sum(c.weight for c in combo)
     victims = frozenset().union(*(c.victims for c in combo))
     taken = frozenset().union(*(c.exclusive for c in combo))
     dangling = sum(len(view.holder_resources.get(v, set()) - taken) for v in victims)

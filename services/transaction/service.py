@@ -13,16 +13,17 @@ transaction is being cleaned up. Every state change is a
 from __future__ import annotations
 
 import asyncio
-import bisect
 import contextlib
 import itertools
 import logging
+import math
 from collections import deque
 from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from txrobot.services.checked import Checked
+from txrobot.services.durable import Durable
 from txrobot.services.exceptions import (
     DuplicateId,
     PriorityTooLow,
@@ -35,10 +36,14 @@ from txrobot.shared.bus import Bus, SubscriptionClosed
 from txrobot.shared.catalogue import EMERGENCY_STOP, INTERNAL_TASKS, Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import ResourceState, Task, TaskResult, TaskStatus, Transaction, TransactionState
+from txrobot.shared.robot.bus_protocol import CancelTask, cancel_topic
+from txrobot.shared.store import Store
 from txrobot.shared.task_parameters import TASK_TIMING, TaskSite
 from txrobot.shared.timestamps import wall_time
 
+from ._persist import COLLECTION, RESTART_REASON, doc_of, orphan_runs, parse_doc
 from ._planner import Plan, Planner, ResourceView
+from ._queue import IndexedQueue
 from ._record import Record
 from ._validation import Locations, check_parameters, parse_transaction
 from .bus_dispatcher import BusTaskDispatcher
@@ -72,6 +77,10 @@ class TransactionConfig:
     """Resource choices kept per task list in the take-over search."""
     beam: int = 64
     """Partial combinations kept in the take-over search."""
+    rescan_interval: float = 5.0
+    """Seconds between full re-scans of the queue (0: every tick is one). In between, a tick plans
+    only what a registration or a resource change may have unblocked; the re-scan is the safety
+    net for what no change notification covers (a robot's pose read by a weight, a lost free)."""
 
     @property
     def emergency_priority(self) -> int:
@@ -102,9 +111,11 @@ class TransactionService:
         weights: Mapping[str, AttributeWeight] | None = None,
         locations: Callable[[], Locations] | None = None,
         positions: Positions | None = None,
+        store: Store | None = None,
     ) -> None:
         """``locations`` gives the map's named locations (a drive must name one of them; unchecked
-        without it), ``positions`` a robot's position (a drive's timeout starts from it)."""
+        without it), ``positions`` a robot's position (a drive's timeout starts from it), ``store``
+        where transactions are kept (none: memory only); :meth:`start` restores them."""
         self._bus = bus
         self._resources = resources
         self._catalogue = catalogue or default_catalogue()
@@ -116,7 +127,12 @@ class TransactionService:
         self._positions = positions
         self._planner = Planner(self.config.per_list_candidates, self.config.beam)
         self._records: dict[str, Record] = {}
-        self._queue: list[Record] = []
+        self._queue = IndexedQueue()
+        self._view: ResourceView | None = None
+        self._changed: set[str] = set()  # resources changed since the view last read them
+        self._rescan = False
+        self._rescanned_at = -math.inf
+        resources.watch(self._resource_changed)
         self._cleaning: set[Record] = set()
         self._unsettled: dict[str, Record] = {}
         self._settling: set[Record] = set()
@@ -126,6 +142,9 @@ class TransactionService:
         self._wake = asyncio.Event()
         self._tick_lock = asyncio.Lock()
         self._tasks: list[asyncio.Task[None]] = []
+        self._durable = Durable(store, COLLECTION)
+        self._orphans: dict[str, list[str]] = {}
+        self._restored = False
 
     # -- lifecycle -------------------------------------------------------
 
@@ -133,6 +152,7 @@ class TransactionService:
         """Start the queue loop and the resource watcher (idempotent)."""
         if self._tasks:
             return
+        await self._restore()
         await self._dispatcher.start()
         watched = self._bus.subscribe(_WATCHED, maxsize=65536, owner=None)
         displaced = self._bus.subscribe("lease.displaced", maxsize=65536, owner=None)
@@ -142,6 +162,10 @@ class TransactionService:
             asyncio.create_task(self._watch(watched), name="transaction-watch"),
             asyncio.create_task(self._watch(displaced), name="transaction-displaced"),
         ]
+        if self._orphans:
+            registered = self._bus.subscribe("robot.registered", maxsize=65536, owner=None)
+            orphans = asyncio.create_task(self._cancel_orphans(registered), name="transaction-orphans")
+            self._tasks.append(orphans)
         self.request_tick()
 
     async def stop(self) -> None:
@@ -224,10 +248,12 @@ class TransactionService:
             await self._publish(record)
             await self._emergency(record)
         else:
-            bisect.insort(self._queue, record, key=lambda r: r.sort_key)
+            self._enqueue(record)
             await self._publish(record)
             self.request_tick()
-        return tx.model_copy(deep=True)
+        registered = tx.model_copy(deep=True)  # as registered: the tick may start it during the commit
+        await self._durable.commit()  # acknowledged only once committed
+        return registered
 
     async def emergency_stop(self, *, label: str = "emergency stop") -> Transaction:
         """Register an emergency stop: above every priority, stops every base."""
@@ -240,14 +266,16 @@ class TransactionService:
         record.move(
             TransactionState.REMOVED, call="remove", reason="removed on request", now=self._clock.now()
         )
-        self._queue.remove(record)
+        self._dequeue(record)
         await self._end(record)
+        await self._durable.commit()
         return record.tx.model_copy(deep=True)
 
     async def abort(self, transaction_id: str, reason: str = "aborted on request") -> Transaction:
         """Abort a running transaction; its cleanup runs in the background."""
         record = self._record(transaction_id)
         await self._abort(record, reason, call="abort")
+        await self._durable.commit()
         return record.tx.model_copy(deep=True)
 
     async def get(self, transaction_id: str) -> Transaction:
@@ -274,30 +302,73 @@ class TransactionService:
     # -- the queue tick (figure 3.2) ---------------------------------------
 
     async def tick(self) -> None:
-        """One queue tick: start what can start, take over where it pays off."""
+        """One queue tick: start what can start, take over where it pays off.
+
+        The queue is served in order, but only its lanes that a registration or a resource change
+        may have unblocked are planned (``_queue.py``), on a view kept up to date from the resource
+        service's change notifications; every ``rescan_interval`` seconds, and after a start the
+        resource service refused, the view is read anew and every lane planned.
+        """
         async with self._tick_lock:
             if self._cleaning:
                 return
-            await self._resources.reclaim(self._unsettled.keys(), scope=self._records.keys())
-            if await self._abort_offline():
+            rescan = self._rescan_due()
+            if rescan:
+                await self._resources.reclaim(self._unsettled.keys(), scope=self._records.keys())
+            lost = await self._refresh_view(rescan)
+            if await self._abort_offline(None if rescan else lost):
                 return
-            if not self._queue:
-                return
-            view = ResourceView.build(*await self._resources.snapshot())
-            failed: set[tuple] = set()
-            for record in list(self._queue):
-                if record.signature in failed or record.state is not TransactionState.QUEUED:
-                    continue
+            view = self._view
+            assert view is not None
+            for record in self._queue.ready():
                 plan = self._planner.plan(view, record.needs, record.tx.priority, self._weigher(record))
                 if plan is None:
-                    failed.add(record.signature)
+                    self._queue.block(record.signature)
                     continue
                 if not await self._start(record, plan, view):
+                    self._rescan = True  # the view and the resource service disagree: read it all again
                     self.request_tick()
                     return
                 if plan.victims:
                     return
                 view.take(record.id, record.tx.priority, plan.resource_ids)
+
+    def _enqueue(self, record: Record) -> None:
+        """Put a queued record in the queue (registration, restore after a restart)."""
+        self._queue.add(record)
+
+    def _dequeue(self, record: Record) -> None:
+        """Take a record out of the queue (it started or was removed)."""
+        self._queue.remove(record)
+
+    def _resource_changed(self, resource_id: str) -> None:
+        self._changed.add(resource_id)
+
+    def _rescan_due(self) -> bool:
+        now = self._clock.now()
+        due = self._rescan or self._view is None or now - self._rescanned_at >= self.config.rescan_interval
+        if due:
+            self._rescan, self._rescanned_at = False, now
+        return due
+
+    async def _refresh_view(self, rescan: bool) -> set[str]:
+        """Bring the planner's view up to date; returns the changed resources now offline or gone.
+
+        A re-scan reads every resource and wakes every lane (and returns nothing: the offline
+        check then looks at every lease).
+        """
+        if rescan:
+            self._changed.clear()
+            self._view = ResourceView.build(*await self._resources.snapshot())
+            self._queue.wake_all()
+            return set()
+        if not self._changed:
+            return set()
+        changed, self._changed = self._changed, set()
+        resources, leases = await self._resources.snapshot_of(changed)
+        assert self._view is not None
+        self._queue.wake(self._view.sync(changed, resources, leases))
+        return changed - {r.id for r in resources if r.state is ResourceState.ONLINE}
 
     async def _start(self, record: Record, plan: Plan, view: ResourceView) -> bool:
         ids, priority = plan.resource_ids, record.tx.priority
@@ -315,7 +386,7 @@ class TransactionService:
         for victim in victims:
             if victim.state is TransactionState.RUNNING:
                 await self._abort(victim, f"taken over by {record.id}", call="take over")
-        self._queue.remove(record)
+        self._dequeue(record)
         self._launch(record, plan, granted, {rid: view.resources[rid].robot for rid in ids}, victims)
         await self._publish(record)
         return True
@@ -337,8 +408,17 @@ class TransactionService:
             task = asyncio.get_running_loop().create_task(self._settle(record))
             task.add_done_callback(lambda _t: self._settling.discard(record))
 
-    async def _abort_offline(self) -> bool:
-        running = [r for r in self._unsettled.values() if r.state is TransactionState.RUNNING]
+    async def _abort_offline(self, lost: set[str] | None = None) -> bool:
+        """Abort the running transactions leasing an offline resource: one of ``lost``, or any."""
+        if lost is not None and not lost:
+            return False
+        running = [
+            r
+            for r in self._unsettled.values()
+            if r.leases  # queued ones hold nothing: the cheap test first
+            and r.state is TransactionState.RUNNING
+            and (lost is None or not lost.isdisjoint(r.leases))
+        ]
         if not running:
             return False
         states = await self._resources.states({rid for r in running for rid in r.leases})
@@ -378,7 +458,7 @@ class TransactionService:
                 reason="emergency stop",
                 now=self._clock.now(),
             )
-            self._queue.remove(queued)
+            self._dequeue(queued)
             await self._end(queued)
         plan = Plan((), 0, frozenset(), 0.0)
         self._launch(record, plan, granted, {r.id: r.robot for r in bases}, [])
@@ -541,7 +621,9 @@ class TransactionService:
         self._unsettled.pop(record.id, None)
         self._history.append(record.id)
         while len(self._history) > self.config.history:
-            self._records.pop(self._history.popleft(), None)
+            forgotten = self._history.popleft()
+            self._records.pop(forgotten, None)
+            self._durable.drop(forgotten)
         self.request_tick()
 
     # -- helpers ----------------------------------------------------------
@@ -550,11 +632,12 @@ class TransactionService:
         return self._locations() if self._locations is not None else None
 
     def _next_id(self) -> str:
-        while (candidate := f"tx-{next(self._ids)}") in self._records:
+        while (candidate := f"tx-{(n := next(self._ids))}") in self._records:
             pass
+        self._durable.count(n)  # ids are never reused, across restarts too
         return candidate
 
-    def _new_record(self, tx: Transaction) -> Record:
+    def _new_record(self, tx: Transaction, *, order: int | None = None) -> Record:
         needs = tuple(
             tuple(sorted({kind for task in task_list.tasks for kind in task.resources}))
             for task_list in tx.task_lists
@@ -562,7 +645,9 @@ class TransactionService:
         emergency = tx.task_lists[0].tasks[0].kind == EMERGENCY_STOP
         if emergency:
             tx.priority = self.config.emergency_priority
-        return Record(tx=tx, order=next(self._order), needs=needs, emergency=emergency)
+        return Record(
+            tx=tx, order=next(self._order) if order is None else order, needs=needs, emergency=emergency
+        )
 
     def _weigher(self, record: Record):
         if not record.tx.attributes:
@@ -582,11 +667,48 @@ class TransactionService:
         return record
 
     async def _publish(self, record: Record) -> None:
+        # Submitted with the event, so both are in the same commit; acknowledgements wait for it.
+        self._durable.save(record.id, doc_of(record))
         await self._bus.publish(
             f"transaction.{record.state.value}",
             {"transaction": record.tx.model_dump(mode="json")},
             source="transaction",
         )
+
+    # -- restart ------------------------------------------------------------
+
+    async def _restore(self) -> None:
+        """Bring back what the store kept: queued transactions queued, running ones aborted."""
+        if self._restored or not self._durable.kept:
+            return
+        self._restored = True
+        self._ids = itertools.count(await self._durable.counter() + 1)
+        docs = sorted((parse_doc(doc) for doc in (await self._durable.load()).values()), key=lambda d: d[1])
+        for tx, order, robots in docs:
+            record = self._new_record(tx, order=order)
+            self._records[tx.id] = record
+            if tx.state is TransactionState.QUEUED:
+                self._unsettled[tx.id] = record
+                self._enqueue(record)
+                continue
+            if tx.state is TransactionState.RUNNING:
+                for robot, runs in orphan_runs(tx, robots).items():
+                    self._orphans.setdefault(robot, []).extend(runs)
+                record.move(TransactionState.ABORTED, call="restart", reason=RESTART_REASON)
+                await self._publish(record)
+            record.settled.set()
+            self._history.append(tx.id)
+        self._order = itertools.count(max((order for _, order, _ in docs), default=0) + 1)
+        await self._durable.commit()
+
+    async def _cancel_orphans(self, registrations) -> None:
+        """Tell each robot that comes back to cancel the runs of transactions a restart aborted."""
+        with contextlib.suppress(SubscriptionClosed):
+            async for event in registrations:
+                robot = str(event.payload.get("robot", ""))
+                for run_id in self._orphans.pop(robot, []):
+                    payload = CancelTask(run_id=run_id).model_dump()
+                    await self._bus.publish(cancel_topic(robot), payload, source="transaction")
 
     async def _loop(self) -> None:
         while True:

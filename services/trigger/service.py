@@ -21,6 +21,7 @@ from pydantic import ValidationError
 
 from txrobot.services._ids import check_id
 from txrobot.services.checked import Checked
+from txrobot.services.durable import Durable
 from txrobot.services.exceptions import (
     DuplicateId,
     InvalidArgument,
@@ -33,6 +34,7 @@ from txrobot.services.transaction import TransactionInput, TransactionService
 from txrobot.shared.bus import Bus, InvalidTopic, SubscriptionClosed, matches, validate_pattern
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.models import Event, Transaction, TransactionState, Trigger, TriggerMode
+from txrobot.shared.store import Store
 
 from ._template import check_filter, check_references, matches_filter, substitute
 
@@ -53,8 +55,15 @@ class TriggerService:
     """Registers triggers and fires them on matching events."""
 
     def __init__(
-        self, bus: Bus, transactions: TransactionService, *, catalogue: Catalogue | None = None
+        self,
+        bus: Bus,
+        transactions: TransactionService,
+        *,
+        catalogue: Catalogue | None = None,
+        store: Store | None = None,
     ) -> None:
+        """``store``: where triggers with a transaction template are kept with their counts (a Python
+        action lives in this process only); :meth:`start` restores them."""
         self._bus = bus
         self._transactions = transactions
         self._catalogue = catalogue or default_catalogue()
@@ -65,10 +74,13 @@ class TriggerService:
         self._ids = itertools.count(1)
         self._reader: asyncio.Task[None] | None = None
         self._events = None
+        self._durable = Durable(store, "triggers")
+        self._restored = False
 
     async def start(self) -> None:
         """Start listening to the bus (idempotent)."""
         if self._reader is None:
+            await self._restore()
             self._events = self._bus.subscribe("**", maxsize=65536, owner=None)
             self._reader = asyncio.create_task(self._read(self._events), name="triggers")
 
@@ -113,7 +125,7 @@ class TriggerService:
         ``action`` replaces its transaction template.
         """
         trigger = self.check(data, has_action=action is not None).value.model_copy(deep=True)
-        trigger.id = trigger.id or f"trigger-{next(self._ids)}"
+        trigger.id = trigger.id or self._next_id()
         if trigger.id in self._triggers:
             raise DuplicateId(f"trigger id {trigger.id!r} is taken", trigger=trigger.id)
         self._triggers[trigger.id] = trigger
@@ -122,12 +134,15 @@ class TriggerService:
         elif trigger.transaction is not None:
             self._templates[trigger.id] = self.template_of(Checked(trigger, self))
         await self._publish("trigger.registered", trigger)
-        return trigger.model_copy(deep=True)
+        registered = trigger.model_copy(deep=True)
+        await self._durable.commit()  # acknowledged only once committed
+        return registered
 
     async def remove(self, trigger_id: str) -> Trigger:
         """Remove a trigger."""
         trigger = self._get(trigger_id)
         await self._drop(trigger)
+        await self._durable.commit()
         return trigger.model_copy(deep=True)
 
     async def get(self, trigger_id: str) -> Trigger:
@@ -224,6 +239,8 @@ class TriggerService:
             trigger.mode is TriggerMode.REPEAT and _decrement(trigger) == 0
         ):
             await self._drop(trigger)
+        elif trigger.id in self._templates:
+            self._durable.save(trigger.id, trigger.model_dump(mode="json"))  # the count after this firing
         return tx_id
 
     async def _build(self, trigger: Trigger, event: Event) -> TriggerResult:
@@ -252,9 +269,36 @@ class TriggerService:
         return trigger
 
     async def _publish(self, topic: str, trigger: Trigger, **extra: Any) -> None:
+        # The stored trigger changes with the event that announces it (same commit).
+        if topic == "trigger.removed":
+            self._durable.drop(trigger.id)
+        elif trigger.id in self._templates:
+            self._durable.save(trigger.id, trigger.model_dump(mode="json"))
         await self._bus.publish(
             topic, {"trigger": trigger.model_dump(mode="json"), **extra}, source="trigger"
         )
+
+    def _next_id(self) -> str:
+        while (candidate := f"trigger-{(n := next(self._ids))}") in self._triggers:
+            pass
+        self._durable.count(n)  # ids are never reused, across restarts too
+        return candidate
+
+    async def _restore(self) -> None:
+        """Bring back the stored triggers with their counts (each template is checked again)."""
+        if self._restored or not self._durable.kept:
+            return
+        self._restored = True
+        self._ids = itertools.count(await self._durable.counter() + 1)
+        for key, doc in (await self._durable.load()).items():
+            try:
+                trigger = self.check(doc).value.model_copy(deep=True)
+                trigger.fired = int(doc.get("fired", 0))
+            except (ServiceError, ValueError) as exc:  # e.g. a location the map no longer has
+                log.warning("stored trigger %s is no longer valid and was not restored: %s", key, exc)
+                continue
+            self._triggers[trigger.id] = trigger
+            self._templates[trigger.id] = self.template_of(Checked(trigger, self))
 
     async def _read(self, events) -> None:
         with contextlib.suppress(SubscriptionClosed):

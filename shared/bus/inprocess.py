@@ -34,6 +34,10 @@ class InProcessBus(Bus):
         self._seq = itertools.count(1)
         self._closed = False
 
+    def resume_seq(self, after: int) -> None:
+        """Number the next events from ``after + 1`` (the event log resumes the ids of an earlier run)."""
+        self._seq = itertools.count(after + 1)
+
     @property
     def subscription_count(self) -> int:
         """Open subscriptions."""

@@ -1,4 +1,5 @@
-"""Choosing a store by URL: ``memory:``, a SQLite path or ``sqlite:///PATH`` (``sqlite:////abs/path`` for an absolute one), ``postgresql://...``."""
+"""Choosing a store by URL: ``memory:``, ``sqlite:///PATH`` (``sqlite:////abs/path`` for an absolute
+path) or ``postgresql://...``."""
 
 from __future__ import annotations
 

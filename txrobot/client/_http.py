@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import weakref
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TypeVar
 from urllib.parse import quote
 
@@ -260,14 +260,42 @@ class TxRobotClient:
         body = {"type": type, "payload": dict(payload or {})}
         return _one(Event, await self._request("POST", "events", json=body), "POST /events")
 
-    def events(self, topics: str | Iterable[str] = ("**",), *, max_queue: int = 1000) -> EventStream:
+    def events(
+        self,
+        topics: str | Iterable[str] = ("**",),
+        *,
+        max_queue: int = 1000,
+        after: int | None = None,
+        reconnect: float | None = None,
+        on_notice: Callable[[str], None] | None = None,
+    ) -> EventStream:
         """The live event stream for ``topics`` (patterns: ``*`` one segment, ``**`` any rest).
 
         Use ``async with client.events([...]) as stream: async for event in stream``.
+        ``after=ID`` replays the events logged after that id first; ``reconnect=SECONDS`` reopens
+        a dropped connection for up to that long, resuming after the last event received (see
+        :class:`EventStream`).
         """
-        stream = EventStream(self.ws_url, self.token, topics, open_timeout=self.timeout, max_queue=max_queue)
+        stream = EventStream(
+            self.ws_url,
+            self.token,
+            topics,
+            open_timeout=self.timeout,
+            max_queue=max_queue,
+            after=after,
+            reconnect=reconnect,
+            on_notice=on_notice,
+            origin=self.last_event_id,
+        )
         self._streams.add(stream)
         return stream
+
+    async def last_event_id(self) -> int:
+        """The id of the newest event the gateway published (where a resume starts from)."""
+        data = await self._request("GET", "events", params={"after": 2**62, "limit": 1})
+        if not isinstance(data, dict) or not isinstance(data.get("last_id"), int):
+            raise ServerError(f"GET /events answered {data!r}")
+        return data["last_id"]
 
     @property
     def ws_url(self) -> str:

@@ -22,6 +22,17 @@ lets the buffer fill waits for its answer too.
 When the server closes the connection, the buffered events are still
 delivered; then reading raises :class:`EventStreamClosed` with the close
 ``code`` and ``reason``. After :meth:`aclose`, iteration simply ends.
+
+Resuming: every event carries its id (``event.seq``, the gateway's event-log
+id); :attr:`EventStream.last_id` is the last one received. ``after=ID`` opens
+the stream with the events logged after ``ID`` replayed first, then live
+ones. With ``reconnect=SECONDS`` a dropped connection (the gateway restarted,
+the network failed, the client fell too far behind) is opened again with
+``after=`` the last id, retrying for up to that many seconds, so no logged
+event is missed or delivered twice; ``on_notice`` hears about each step
+("reconnecting", "resumed ... N missed events replayed", events lost to
+retention). Liveness events (poses, task progress) are not logged, so those
+sent while disconnected are not replayed.
 """
 
 from __future__ import annotations
@@ -32,8 +43,9 @@ import json
 import os
 import socket
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Awaitable, Callable, Iterable
 from typing import Any
+from urllib.parse import urlencode
 
 import websockets
 from pydantic import ValidationError
@@ -65,6 +77,11 @@ _CLOSE_MEANINGS = {
     1013: "too slow: the client fell too far behind the events",
 }
 
+#: Close codes after which reconnecting cannot help (refused: a bad or revoked token).
+_FINAL_CODES = frozenset({1008})
+#: Seconds without a further replayed event after which a resume counts as caught up.
+_REPLAY_SETTLE_S = 0.3
+
 
 def topic_list(topics: str | Iterable[str]) -> list[str]:
     """``topics`` as a list of patterns (a single string is one pattern)."""
@@ -85,9 +102,22 @@ class EventStream:
         *,
         open_timeout: float = 10.0,
         max_queue: int = 1000,
+        after: int | None = None,
+        reconnect: float | None = None,
+        on_notice: Callable[[str], None] | None = None,
+        origin: Callable[[], Awaitable[int]] | None = None,
     ) -> None:
+        """``after``: replay the events logged after this id first; ``reconnect``: seconds to keep
+        reopening a dropped connection (resuming after :attr:`last_id`; None: never);
+        ``on_notice``: called with a line for each reconnect, resume and loss; ``origin``: the
+        gateway's newest event id, asked at :meth:`open` so that a reconnect resumes from there even
+        before the first event."""
         if max_queue < 1:
             raise ValueError(f"max_queue must be at least 1, got {max_queue}")
+        if after is not None and after < 0:
+            raise ValueError(f"after must be an event id (0 or more), got {after}")
+        if reconnect is not None and reconnect <= 0:
+            raise ValueError(f"reconnect must be a positive number of seconds, got {reconnect}")
         self.url = url
         self._token = token
         self._initial = topic_list(topics)
@@ -106,6 +136,22 @@ class EventStream:
         self._opening = asyncio.Lock()
         self._ended: EventStreamClosed | None = None
         self._closed_by_us = False
+        self.last_id: int | None = after
+        """The id of the last event received (``after`` until one arrives)."""
+        self.reconnects = 0
+        """How many times a dropped connection was opened again."""
+        self.replayed = 0
+        """Events replayed by the last resume (``after=``)."""
+        self.expired: str | None = None
+        """Set when the gateway said events after the resume id were dropped by retention."""
+        self._reconnect = reconnect
+        self._notice = on_notice
+        self._floor: int | None = None
+        self._settle: asyncio.TimerHandle | None = None
+        self._reopening: asyncio.Task[None] | None = None
+        self._origin = origin
+        self._abandoned: ClientConnection | None = None
+        self._announce = False
 
     def __repr__(self) -> str:
         state = "closed" if self._ended else "open" if self._ws else "not connected"
@@ -115,29 +161,23 @@ class EventStream:
 
     async def open(self) -> EventStream:
         """Connect and subscribe to the initial topics (idempotent)."""
+        announce = self.last_id is not None  # asked for: say what was replayed (not for the origin's)
+        if self.last_id is None and self._reconnect is not None and self._origin is not None:
+            with contextlib.suppress(ApiError):  # no event log there: reconnects cannot resume
+                self.last_id = await self._origin()
+        if self.last_id is not None:  # resuming: the topics go in the URL, replayed before live ones
+            async with self._opening:
+                if self._ws is None and self._ended is None:
+                    try:
+                        await self._resume(self._initial, announce=announce)
+                    except BaseException:
+                        await self.aclose()
+                        raise
+            return self
         async with self._opening:
             if self._ws is not None or self._ended is not None:
                 return self
-            headers = {"Authorization": f"Bearer {self._token}"} if self._token else None
-            try:
-                self._ws = await websockets.connect(
-                    self.url,
-                    additional_headers=headers,
-                    open_timeout=self._open_timeout,
-                    max_size=4 << 20,
-                )
-            except InvalidStatus as exc:
-                raise _refused(exc, self._token) from exc
-            except InvalidURI as exc:
-                raise ValueError(f"not a websocket URL: {self.url}") from exc
-            except TimeoutError as exc:
-                raise ConnectionFailed(
-                    f"no websocket handshake from {self.url} within {self._open_timeout} s"
-                ) from exc
-            except (OSError, InvalidHandshake) as exc:
-                raise ConnectionFailed(
-                    f"cannot open the event stream at {self.url}: {connect_reason(exc)}"
-                ) from exc
+            self._ws = await self._connect(self.url)
             self._reader = asyncio.create_task(self._read(self._ws), name="txrobot-events")
         if self._initial:
             try:
@@ -147,10 +187,68 @@ class EventStream:
                 raise
         return self
 
+    async def _resume(self, topics: list[str], *, announce: bool = True) -> None:
+        """Connect with ``?topics=...&after=last_id`` and wait for the server's subscription answer."""
+        query = urlencode({"topics": ",".join(topics), "after": str(self.last_id)})
+        ws = await self._connect(f"{self.url}?{query}")
+        self._floor, self.replayed = self.last_id, 0
+        answer: asyncio.Future[dict[str, Any]] = asyncio.get_running_loop().create_future()
+        self._replies.append(answer)  # the server answers the URL's topics like a subscribe
+        self._ws = ws
+        self._reader = asyncio.create_task(self._read(ws), name="txrobot-events")
+        try:
+            async with asyncio.timeout(self._open_timeout):
+                reply = await answer
+            if reply.get("op") != "subscribed":
+                raise InvalidRequest(f"the gateway refused to resume: {reply.get('message', reply)}")
+        except BaseException:
+            await self._abandon()
+            raise
+        self.topics = list(reply.get("topics", []))
+        self._announce = announce
+        if announce:
+            self._arm_settle()
+
+    async def _abandon(self) -> None:
+        """Drop a connection that did not get going (its reader then neither ends nor reopens the stream)."""
+        ws, self._ws = self._ws, None
+        self._abandoned = ws
+        self._replies.clear()
+        if ws is not None:
+            with contextlib.suppress(Exception):
+                await ws.close()
+        await _settle_reader(self._reader)
+
+    async def _connect(self, url: str) -> ClientConnection:
+        headers = {"Authorization": f"Bearer {self._token}"} if self._token else None
+        try:
+            return await websockets.connect(
+                url,
+                additional_headers=headers,
+                open_timeout=self._open_timeout,
+                max_size=4 << 20,
+            )
+        except InvalidStatus as exc:
+            raise _refused(exc, self._token) from exc
+        except InvalidURI as exc:
+            raise ValueError(f"not a websocket URL: {self.url}") from exc
+        except TimeoutError as exc:
+            raise ConnectionFailed(
+                f"no websocket handshake from {self.url} within {self._open_timeout} s"
+            ) from exc
+        except (OSError, InvalidHandshake) as exc:
+            raise ConnectionFailed(
+                f"cannot open the event stream at {self.url}: {connect_reason(exc)}"
+            ) from exc
+
     async def aclose(self) -> None:
         """Close the connection (idempotent); iteration then ends."""
         self._closed_by_us = True
         self._buffer.clear()
+        if self._reopening is not None and self._reopening is not asyncio.current_task():
+            self._reopening.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._reopening
         if self._ended is None:
             self._end(EventStreamClosed("the event stream was closed by the client", code=1000))
         if self._ws is not None:
@@ -189,7 +287,7 @@ class EventStream:
 
         With ``timeout``, raises :class:`TimeoutError` when no event came in time.
         """
-        if self._ws is None and self._ended is None:
+        if self._ws is None and self._ended is None and self._reopening is None:
             await self.open()
         async with asyncio.timeout(timeout):
             while not self._buffer:
@@ -231,7 +329,7 @@ class EventStream:
         return loop.time() - started
 
     async def _call(self, message: dict[str, Any], expect: str) -> dict[str, Any]:
-        if self._ws is None and self._ended is None:
+        if self._ws is None and self._ended is None and self._reopening is None:
             await self.open()
         if self._ended is not None or self._ws is None:
             raise self._ended or EventStreamClosed("the event stream is not open")
@@ -263,12 +361,10 @@ class EventStream:
                 message = json.loads(raw)
                 op = message.get("op") if isinstance(message, dict) else None
                 if op == "event":
-                    event = Event.model_validate(message["event"])
-                    while len(self._buffer) >= self._max_queue and not self._closed_by_us:
-                        self._room.clear()
-                        await self._room.wait()
-                    self._buffer.append(event)
-                    self._ready.set()
+                    await self._take(message["event"])
+                elif op == "error" and message.get("expired"):  # not an answer: the resume lost events
+                    self.expired = str(message.get("message", "events were dropped by retention"))
+                    self._say(f"some events were lost: {self.expired}")
                 elif op in ("subscribed", "published", "pong", "error"):
                     if op == "subscribed":
                         self.topics = list(message.get("topics", []))
@@ -285,16 +381,109 @@ class EventStream:
         else:
             ended = _closed_from(ws)
         finally:
-            self._end(ended or EventStreamClosed("the event stream ended", code=ws.close_code))
+            ended = ended or EventStreamClosed("the event stream ended", code=ws.close_code)
+            if ws is self._abandoned:
+                pass  # a connection that did not get going: whoever opened it goes on or gives up
+            elif self._may_reconnect(ended):
+                self._fail_replies(ended)
+                self._ws = None
+                self._reopening = asyncio.create_task(self._reopen(ended), name="txrobot-events-reopen")
+            else:
+                self._end(ended)
+
+    async def _take(self, body: dict[str, Any]) -> None:
+        """Buffer one event (the id the server adds is its ``seq``; already-seen ids are skipped)."""
+        body = dict(body)
+        replayed = bool(body.pop("replayed", False))
+        event_id = body.pop("id", None)
+        event = Event.model_validate(body)
+        if self._floor is not None and event.seq <= self._floor:
+            return  # at or before the resume point: delivered already
+        while len(self._buffer) >= self._max_queue and not self._closed_by_us:
+            self._room.clear()
+            await self._room.wait()
+        if event_id is not None:
+            self.last_id = event.seq
+        if replayed:
+            self.replayed += 1
+            if self._announce:
+                self._arm_settle()
+        else:
+            self._settled()
+        self._buffer.append(event)
+        self._ready.set()
+
+    def _may_reconnect(self, ended: EventStreamClosed) -> bool:
+        return self._reconnect is not None and not self._closed_by_us and ended.code not in _FINAL_CODES
+
+    async def _reopen(self, ended: EventStreamClosed) -> None:
+        """Open the stream again, resuming after :attr:`last_id`, for up to ``reconnect`` seconds."""
+        assert self._reconnect is not None
+        self._say(f"{ended.message}; reconnecting…")
+        loop = asyncio.get_running_loop()
+        deadline, pause = loop.time() + self._reconnect, 0.2
+        topics = list(self.topics or self._initial)
+        while not self._closed_by_us:
+            try:
+                if self.last_id is not None:
+                    await self._resume(topics)
+                else:
+                    await self._plain(topics)
+                self.reconnects += 1
+                return
+            except (ConnectionFailed, EventStreamClosed, TimeoutError, ServerError) as exc:
+                if loop.time() + pause > deadline:
+                    failed = f"{ended.message}; reconnecting failed: {exc}"
+                    self._end(EventStreamClosed(failed, code=ended.code))
+                    return
+            except ApiError as exc:  # refused (the token): retrying cannot help
+                self._end(EventStreamClosed(f"{ended.message}; reconnecting was refused: {exc}", code=1008))
+                return
+            await asyncio.sleep(pause)
+            pause = min(pause * 2, 5.0)
+
+    async def _plain(self, topics: list[str]) -> None:
+        """Reconnect without a resume point (no event seen and no ``origin``): live events only."""
+        self._ws = await self._connect(self.url)
+        self._reader = asyncio.create_task(self._read(self._ws), name="txrobot-events")
+        try:
+            await self.subscribe(topics)
+        except BaseException:
+            await self._abandon()
+            raise
+        self._say("reconnected (no event id to resume from: events in the gap may be missing)")
+
+    def _arm_settle(self) -> None:
+        if self._settle is not None:
+            self._settle.cancel()
+        self._settle = asyncio.get_running_loop().call_later(_REPLAY_SETTLE_S, self._settled)
+
+    def _settled(self) -> None:
+        """The resume has caught up (a live event came, or the replay went quiet): say so once."""
+        if self._settle is None:
+            return
+        self._settle.cancel()
+        self._settle, self._announce = None, False
+        self._say(f"resumed after event {self._floor}: {self.replayed} missed events replayed")
+
+    def _say(self, line: str) -> None:
+        if self._notice is not None and not self._closed_by_us:
+            self._notice(line)
+
+    def _fail_replies(self, error: EventStreamClosed) -> None:
+        while self._replies:
+            future = self._replies.popleft()
+            if not future.done():
+                future.set_exception(error)
+                future.exception()  # retrieved: no "never retrieved" warning for abandoned calls
 
     def _end(self, error: EventStreamClosed) -> None:
         if self._ended is None:
             self._ended = error
-        while self._replies:
-            future = self._replies.popleft()
-            if not future.done():
-                future.set_exception(self._ended)
-                future.exception()  # retrieved: no "never retrieved" warning for abandoned calls
+        if self._settle is not None:
+            self._settle.cancel()
+            self._settle = None
+        self._fail_replies(self._ended)
         self._ready.set()
         self._room.set()
 

@@ -1,0 +1,54 @@
+"""How a transaction is kept in the store, and what a restart makes of it.
+
+One document per transaction (collection ``transactions``): the public model,
+its queue order and the robots it ran on. On a restart, queued transactions
+return queued in their order; transactions that were running return aborted
+with :data:`RESTART_REASON` (nothing can tell how far their robots got), and
+the runs they may still have going on their robots are cancelled when those
+robots register again (:func:`orphan_runs`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from txrobot.shared.models import TaskStatus, Transaction
+
+from ._record import Record
+
+__all__ = ["COLLECTION", "RESTART_REASON", "doc_of", "orphan_runs", "parse_doc"]
+
+COLLECTION = "transactions"
+RESTART_REASON = "gateway restarted"
+
+_DONE = frozenset({TaskStatus.SUCCEEDED, TaskStatus.FAILED, TaskStatus.CANCELLED})
+
+
+def doc_of(record: Record) -> dict[str, Any]:
+    """The stored form of ``record``."""
+    return {
+        "tx": record.tx.model_dump(mode="json"),
+        "order": record.order,
+        "robots": sorted(set(record.robots.values())),
+    }
+
+
+def parse_doc(doc: dict[str, Any]) -> tuple[Transaction, int, list[str]]:
+    """The transaction, its queue order and its robots from a stored document."""
+    return Transaction.model_validate(doc["tx"]), int(doc["order"]), list(doc.get("robots", []))
+
+
+def orphan_runs(tx: Transaction, robots: list[str]) -> dict[str, list[str]]:
+    """The run ids a transaction that was running may still have on each of its robots.
+
+    Each task list runs its first unfinished task; the run id format is the
+    dispatcher's (``TX/LIST/POSITION``). A robot told to cancel a run it does
+    not have ignores it, so every robot of the transaction gets every such run.
+    """
+    runs = []
+    for index, task_list in enumerate(tx.task_lists):
+        for position, task in enumerate(task_list.tasks):
+            if task.status not in _DONE:
+                runs.append(f"{tx.id}/{index}/{position}")
+                break
+    return {robot: list(runs) for robot in robots} if runs else {}

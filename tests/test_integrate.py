@@ -1,0 +1,98 @@
+"""``txrobot integrate --quick`` end to end with a fake server model: every step, the report, resuming."""
+
+from __future__ import annotations
+
+import random
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import pytest
+
+from txrobot import cli
+from txrobot.llm.backends import Backend, GenerationRequest
+from txrobot.llm.evalset import load_evaluation_set
+from txrobot.llm.runner.integrate import IntegrateSettings, run_integration
+
+ITEMS = load_evaluation_set()
+BY_PROMPT = {item.prompt: item for item in ITEMS}
+STOP = '[{"Direct":{"instructions":["StartingEmergencyStop"]}}]'
+
+
+class FakeServerModel(Backend):
+    """Right when guided and given examples (or by chance when sampling); prose when unguided."""
+
+    calls = 0
+
+    def __init__(self) -> None:
+        self.random = random.Random(3)
+
+    async def complete(self, messages, *, temperature=0.0, max_tokens=512, schema=None) -> str:
+        raise AssertionError("batched through complete_many")
+
+    async def complete_many(self, requests: Sequence[GenerationRequest], *, max_tokens=512, schema=None):
+        FakeServerModel.calls += len(requests)
+        answers = []
+        for request in requests:
+            item = BY_PROMPT[request.messages[-1].content]
+            shots = request.messages[0].content.count("Request: ")
+            right = shots >= 2 if request.temperature == 0 else self.random.random() < 0.5
+            answers.append("Sure!" if schema is None else item.label.model_dump_json() if right else STOP)
+        return answers
+
+
+def settings(out: Path) -> IntegrateSettings:
+    return IntegrateSettings(
+        out=out, backend="openai", model="fake", base_url="http://127.0.0.1:9/v1", quick=True
+    )
+
+
+async def test_integrate_quick_runs_every_step_and_a_rerun_resumes(tmp_path):
+    said: list[str] = []
+    FakeServerModel.calls = 0
+    state = await run_integration(
+        settings(tmp_path), make_backend=lambda c: FakeServerModel(), say=said.append
+    )
+    steps = state["steps"]
+    assert [steps[s]["status"] for s in ("baseline", "fewshot", "temperature")] == ["done"] * 3
+    assert steps["lora"]["status"] == "skipped" and "needs a local model" in steps["lora"]["message"]
+    assert steps["self_correction"]["message"] == "self-correction: not available in this build"
+    assert steps["fewshot"]["summary"]["helps"] and len(steps["fewshot"]["summary"]["best"]) >= 2
+    assert steps["temperature"]["summary"]["chosen"]["fewshot"] == steps["fewshot"]["summary"]["best"]
+    text = (tmp_path / "report.md").read_text()
+    for heading in (
+        "## Steps",
+        "## This model beside the thesis",
+        "## Baseline",
+        "## Few-shot examples",
+        "## LoRA fine-tuning",
+        "## Temperature and multi-response",
+        "## Self-correction",
+    ):
+        assert heading in text, heading
+    assert "| the whole process |  |  | 0.86 | 0.70 |" in text
+    for link in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+        if not link.startswith("lora/"):  # the skipped step has no figures
+            assert (tmp_path / link).read_bytes()[:4] == b"\x89PNG", link
+    assert (tmp_path / "report.html").read_text().count("<figure>") >= 10
+    first = FakeServerModel.calls
+    said.clear()
+    await run_integration(settings(tmp_path), make_backend=lambda c: FakeServerModel(), say=said.append)
+    assert FakeServerModel.calls == first  # nothing generated again
+    assert sum("before, kept" in line for line in said) == 5
+
+
+async def test_a_rerun_with_other_settings_is_refused(tmp_path):
+    await run_integration(settings(tmp_path), make_backend=lambda c: FakeServerModel(), say=lambda _: None)
+    other = IntegrateSettings(
+        out=tmp_path, backend="openai", model="other", base_url="http://x/v1", quick=True
+    )
+    with pytest.raises(ValueError, match="another configuration"):
+        await run_integration(other, make_backend=lambda c: FakeServerModel(), say=lambda _: None)
+
+
+def test_the_cli_checks_its_options(tmp_path, capsys):
+    assert cli.main(["integrate", "--backend", "openai", "--out", str(tmp_path)]) == 2
+    assert "needs --model and --base-url" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["integrate", "--skip", "nonsense", "--out", str(tmp_path)])
