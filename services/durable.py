@@ -15,7 +15,12 @@ from typing import Any
 
 from txrobot.shared.store import Store
 
-__all__ = ["Durable"]
+__all__ = ["TASK_RESULTS", "Durable"]
+
+#: Task results a robot was told were accepted (written by the robot bridge before it answers),
+#: kept until the transaction service has recorded them in its transaction (then dropped): a crash
+#: between the two loses no acknowledged result.
+TASK_RESULTS = "task_results"
 
 
 class Durable:

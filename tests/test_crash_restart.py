@@ -51,13 +51,6 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 ROBOT = "ext-1"
 SECRET = "crash-test-robot-secret-0123456789abcdef"
 PARAMETER = "heartbeat.timeout"
-GATEWAY_RESTARTED = "gateway restarted"
-
-KNOWN_GAP = (
-    "reportResult is answered once the result event is published, before the transaction service "
-    "has committed the task's end: a SIGKILL in between brings the transaction back aborted "
-    "'gateway restarted'"
-)
 
 WAIT = {"tasks": [{"kind": "Wait", "parameters": {"seconds": 0}}]}
 TALK = {"tasks": [{"kind": "LoomoTalk", "parameters": {"text": "hello"}}]}
@@ -224,7 +217,8 @@ class Ledger:
     ids: dict[str, str] = field(default_factory=dict)
     """Every transaction id ever seen -> its label (an id must never name another one)."""
     parameter: Any = 3.0
-    parameter_in_flight: Any = None
+    parameter_in_flight: set[Any] = field(default_factory=set)
+    """Values sent but not answered since the last check (the server may die under several)."""
     events: dict[int, str] = field(default_factory=dict)
     """Every logged event seen in ``GET /events``: id -> type."""
     counter: int = 0
@@ -270,7 +264,9 @@ def _check_transactions(ledger: Ledger, listed: list[dict[str, Any]], results: s
     for run_id in results:  # a result the gateway acknowledged is not undone by the restart
         tx = by_id.get(run_id.split("/")[0])
         assert tx is not None and tx["state"] in ("finished", "aborted"), (run_id, tx)
-        if tx["reason"] == GATEWAY_RESTARTED:
+        _, index, position = run_id.split("/")[:3]
+        task = tx["task_lists"][int(index)]["tasks"][int(position)]
+        if task.get("status") is None:  # the result is kept with its task, whatever became of the rest
             ledger.undone_results.add(run_id)
     for label in ledger.maybe_transactions:
         if label in by_label:
@@ -314,8 +310,9 @@ async def check_after_restart(
     _check_transactions(ledger, listed, node.acked_results)
     _check_triggers(ledger, (await http.get("/triggers")).raise_for_status().json())
     value = (await http.get(f"/parameters/{PARAMETER}")).raise_for_status().json()["value"]
-    assert value in (ledger.parameter, ledger.parameter_in_flight), (value, ledger.parameter)
-    ledger.parameter, ledger.parameter_in_flight = value, None
+    assert value in {ledger.parameter, *ledger.parameter_in_flight}, (value, ledger.parameter)
+    ledger.parameter = value
+    ledger.parameter_in_flight.clear()
     _check_events(ledger, await _all_events(http))
 
 
@@ -370,10 +367,11 @@ async def _one_mutation(
         # one change at a time: the committed value is the last answered or the one in flight
         async with lock:
             value = round(rng.uniform(3.0, 9.0), 3)
-            ledger.parameter_in_flight = value
+            ledger.parameter_in_flight.add(value)
             reply = await http.put(f"/parameters/{PARAMETER}", json={"name": PARAMETER, "value": value})
             assert reply.status_code == 200, reply.text
-            ledger.parameter, ledger.parameter_in_flight = value, None
+            ledger.parameter = value  # committed after every value sent before it (one at a time)
+            ledger.parameter_in_flight.clear()
 
 
 async def _client(ledger: Ledger, http: httpx.AsyncClient, rng: random.Random, lock: asyncio.Lock) -> None:
@@ -479,8 +477,7 @@ async def crash_loop(env: dict[str, str], log: Path, signals: list[int], seed: i
             await node.disconnect()
         assert ledger.transactions and ledger.triggers, "the load acknowledged nothing"
         assert len(ledger.transactions) == len(set(ledger.transactions.values()))
-        if ledger.undone_results:  # known gap, see KNOWN_GAP; every other check above passed
-            pytest.xfail(f"{KNOWN_GAP}: {sorted(ledger.undone_results)}")
+        assert not ledger.undone_results, f"acknowledged results lost: {sorted(ledger.undone_results)}"
     finally:
         await node.close()
         if server is not None and server.process.poll() is None:

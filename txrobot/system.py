@@ -200,6 +200,7 @@ class ControlPlane:
                 authenticate=authenticate,
                 tls=tls,
                 clock=self.clock,
+                store=self.store,
             )
             await bridge.start()
             self.bridge = bridge

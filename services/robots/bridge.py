@@ -36,6 +36,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from txrobot.idl import txrobot_thrift as _t
+from txrobot.services.durable import TASK_RESULTS, Durable
 from txrobot.services.exceptions import InvalidArgument, ServiceError, UnknownEventType, UnknownRobot
 from txrobot.services.resource import ResourceService
 from txrobot.shared._thrift import CONNECTION_ERRORS, ThriftClient, ThriftServer, current_connection
@@ -51,6 +52,7 @@ from txrobot.shared.robot.bus_protocol import (
     publish_progress,
     publish_result,
 )
+from txrobot.shared.store import Store
 
 from ._wire import check_struct, finite, text
 from .credentials import RobotCredentials
@@ -180,8 +182,11 @@ class RobotBridge:
         clock: Clock | None = None,
         ping_timeout: float = 1.0,
         reping_interval: float = 1.0,
+        store: Store | None = None,
     ) -> None:
+        """``store``: where an accepted task result is kept until the transaction service records it."""
         self.bus = bus
+        self._results = Durable(store, TASK_RESULTS)
         self.resources = resources
         self.credentials = credentials if credentials is not None else RobotCredentials()
         self.authenticate_robots = authenticate
@@ -291,7 +296,10 @@ class RobotBridge:
         run = self._run(session, result.run_id)
         parsed = thrift_to_model(result)
         session.runs.discard(run)
+        # Kept before the robot is answered; the transaction service drops it once it recorded it.
+        self._results.save(parsed.run_id, {"robot": session.robot, "result": parsed.model_dump(mode="json")})
         await publish_result(self.bus, session.robot, parsed)
+        await self._results.commit()
 
     @_refusing
     async def publishEvent(self, robot: Any, event: Any) -> None:

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from txrobot.shared.models import TaskStatus, Transaction
+from txrobot.shared.models import TaskResult, TaskStatus, Transaction
 
 from ._record import Record
 
-__all__ = ["COLLECTION", "RESTART_REASON", "doc_of", "orphan_runs", "parse_doc"]
+__all__ = ["COLLECTION", "RESTART_REASON", "apply_results", "doc_of", "orphan_runs", "parse_doc"]
 
 COLLECTION = "transactions"
 RESTART_REASON = "gateway restarted"
@@ -36,6 +36,25 @@ def doc_of(record: Record) -> dict[str, Any]:
 def parse_doc(doc: dict[str, Any]) -> tuple[Transaction, int, list[str]]:
     """The transaction, its queue order and its robots from a stored document."""
     return Transaction.model_validate(doc["tx"]), int(doc["order"]), list(doc.get("robots", []))
+
+
+def apply_results(tx: Transaction, results: dict[str, dict[str, Any]]) -> bool:
+    """Record in ``tx`` the stored results of its runs (``TX/LIST/POSITION[/ROBOT]``); True if every
+    task then succeeded (the transaction finished before the restart, only its end was not kept)."""
+    for run_id, doc in results.items():
+        parts = run_id.split("/")
+        if len(parts) < 3 or parts[0] != tx.id or not (parts[1].isdigit() and parts[2].isdigit()):
+            continue
+        index, position = int(parts[1]), int(parts[2])
+        if index >= len(tx.task_lists) or position >= len(tx.task_lists[index].tasks):
+            continue
+        result = TaskResult.model_validate(doc["result"])
+        task = tx.task_lists[index].tasks[position]
+        if task.status is not None:  # recorded by the transaction service already
+            continue
+        task.status, task.reason, task.output = result.status, result.reason, dict(result.output)
+    tasks = [task for task_list in tx.task_lists for task in task_list.tasks]
+    return all(task.status is TaskStatus.SUCCEEDED for task in tasks)
 
 
 def orphan_runs(tx: Transaction, robots: list[str]) -> dict[str, list[str]]:

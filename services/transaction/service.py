@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from txrobot.services.checked import Checked
-from txrobot.services.durable import Durable
+from txrobot.services.durable import TASK_RESULTS, Durable
 from txrobot.services.exceptions import (
     DuplicateId,
     PriorityTooLow,
@@ -41,7 +41,7 @@ from txrobot.shared.store import Store
 from txrobot.shared.task_parameters import TASK_TIMING, TaskSite
 from txrobot.shared.timestamps import wall_time
 
-from ._persist import COLLECTION, RESTART_REASON, doc_of, orphan_runs, parse_doc
+from ._persist import COLLECTION, RESTART_REASON, apply_results, doc_of, orphan_runs, parse_doc
 from ._planner import Plan, Planner, ResourceView
 from ._queue import IndexedQueue
 from ._record import Record
@@ -143,6 +143,7 @@ class TransactionService:
         self._tick_lock = asyncio.Lock()
         self._tasks: list[asyncio.Task[None]] = []
         self._durable = Durable(store, COLLECTION)
+        self._results = Durable(store, TASK_RESULTS)
         self._orphans: dict[str, list[str]] = {}
         self._restored = False
 
@@ -528,6 +529,8 @@ class TransactionService:
             task.status, task.reason = TaskStatus.CANCELLED, record.tx.reason or "cancelled"
             raise
         task.status, task.reason, task.output = result.status, result.reason, dict(result.output)
+        self._durable.save(record.id, doc_of(record))  # the task's end, with the result it replaces
+        self._results.drop(result.run_id)
         if result.status is not TaskStatus.SUCCEEDED:
             robot = record.robots[rids[0]] if rids else ""
             where = f" on {robot}" if robot else ""
@@ -612,6 +615,7 @@ class TransactionService:
             await self._resources.free_all(record.id)
         finally:
             self._cleaning.discard(record)
+            self._durable.save(record.id, doc_of(record))  # the tasks' final statuses, once all ended
             await self._end(record, publish=False)
 
     async def _end(self, record: Record, *, publish: bool = True) -> None:
@@ -684,7 +688,9 @@ class TransactionService:
         self._restored = True
         self._ids = itertools.count(await self._durable.counter() + 1)
         docs = sorted((parse_doc(doc) for doc in (await self._durable.load()).values()), key=lambda d: d[1])
+        results = await self._results.load()
         for tx, order, robots in docs:
+            finished = apply_results(tx, results)  # results robots were told were accepted
             record = self._new_record(tx, order=order)
             self._records[tx.id] = record
             if tx.state is TransactionState.QUEUED:
@@ -694,11 +700,16 @@ class TransactionService:
             if tx.state is TransactionState.RUNNING:
                 for robot, runs in orphan_runs(tx, robots).items():
                     self._orphans.setdefault(robot, []).extend(runs)
-                record.move(TransactionState.ABORTED, call="restart", reason=RESTART_REASON)
+                if finished:
+                    record.move(TransactionState.FINISHED, call="restart")
+                else:
+                    record.move(TransactionState.ABORTED, call="restart", reason=RESTART_REASON)
                 await self._publish(record)
             record.settled.set()
             self._history.append(tx.id)
         self._order = itertools.count(max((order for _, order, _ in docs), default=0) + 1)
+        for run_id in results:
+            self._results.drop(run_id)
         await self._durable.commit()
 
     async def _cancel_orphans(self, registrations) -> None:
