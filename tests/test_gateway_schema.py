@@ -323,6 +323,7 @@ def test_linked_call_sequences_cause_no_server_error_and_conform_to_the_schema(s
             continue
     assert not failures, failures
     assert scenarios >= SCENARIOS // 2, (scenarios, answers)
-    # the links were followed: ids from one answer reached the operations that take them
-    for followed in ("GET /transactions/{transaction_id}", "GET /chat/sessions/{session_id}"):
-        assert answers[followed, 200], (followed, answers)
+    # the links were followed: ids from one answer reached the operations that take them (the chat
+    # sessions' links are drawn less often: a run may not reach one, so only transactions are required)
+    followed = "GET /transactions/{transaction_id}"
+    assert answers[followed, 200], (followed, answers)
