@@ -222,13 +222,16 @@ async def measure_busy(robots: int, queued: int, rounds: int, seed: int) -> tupl
         await settle()
         if index:
             steady.append(elapsed)
-    interval, tx.config.rescan_interval = tx.config.rescan_interval, 0.0
+    interval = getattr(tx.config, "rescan_interval", None)  # none before issue 20: every tick re-scanned
+    if interval is not None:
+        tx.config.rescan_interval = 0.0
     rescan = []
     for _ in range(rounds):
         with quiet_gc():
             rescan.append(await timed_tick(tx))
         await settle()
-    tx.config.rescan_interval = interval
+    if interval is not None:
+        tx.config.rescan_interval = interval
     started = queued - tx.queued_count()
     note = "" if started == 0 and system.dispatcher.runs == running else f"unexpected: {started} started"
     await close(system)

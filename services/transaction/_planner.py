@@ -331,6 +331,8 @@ class Planner:
         if len(chosen) < self.per_list:
             chosen += [robot for _, robot in table[free_end : min(viable_end, free_end + 4 * self.per_list)]]
         found = [view.candidate(robot, kinds) for robot in chosen]
+        if weight is None and len(chosen) == len(free):  # all free and unweighted: all rank the same
+            return found
         if weight is not None:
             found = [replace(c, weight=(w := weight(index, c.robot)), rank=(*c.rank[:2], w)) for c in found]
         return heapq.nsmallest(self.per_list, found, key=lambda c: c.rank)
@@ -348,6 +350,9 @@ class Planner:
     def _combine(self, view: ResourceView, per_list: list[list[Candidate]]) -> Plan | None:
         partials: list[tuple[Candidate, ...]] = [()]
         last = len(per_list) - 1
+        # Free, unweighted candidates score the same in every combination: the (stable) sort would
+        # keep the order it found them in, so it is left out.
+        uniform = all(not c.victims and not c.weight for candidates in per_list for c in candidates)
         for step, candidates in enumerate(per_list):
             grown = []
             for partial in partials:
@@ -355,7 +360,9 @@ class Planner:
                 grown.extend((*partial, c) for c in candidates if not (c.exclusive & used))
             if not grown:
                 return None
-            if step == last:  # only the best is needed: min keeps the first of equals, as the sort did
+            if uniform:
+                partials = grown[:1] if step == last else grown[: self.beam]
+            elif step == last:  # only the best is needed: min keeps the first of equals, as the sort did
                 partials = [min(grown, key=lambda combo: _score(view, combo))]
             else:
                 grown.sort(key=lambda combo: _score(view, combo))

@@ -41,7 +41,7 @@ from txrobot.shared.store import Store
 from txrobot.shared.task_parameters import TASK_TIMING, TaskSite
 from txrobot.shared.timestamps import wall_time
 
-from ._persist import COLLECTION, RESTART_REASON, apply_results, doc_of, orphan_runs, parse_doc
+from ._persist import COLLECTION, RESTART_REASON, apply_results, doc_of, orphan_runs, parse_docs
 from ._planner import Plan, Planner, ResourceView
 from ._queue import IndexedQueue
 from ._record import Record
@@ -319,20 +319,28 @@ class TransactionService:
             lost = await self._refresh_view(rescan)
             if await self._abort_offline(None if rescan else lost):
                 return
-            view = self._view
-            assert view is not None
-            for record in self._queue.ready():
-                plan = self._planner.plan(view, record.needs, record.tx.priority, self._weigher(record))
-                if plan is None:
-                    self._queue.block(record.signature)
-                    continue
-                if not await self._start(record, plan, view):
-                    self._rescan = True  # the view and the resource service disagree: read it all again
-                    self.request_tick()
-                    return
-                if plan.victims:
-                    return
-                view.take(record.id, record.tx.priority, plan.resource_ids)
+            try:
+                await self._serve()
+            except BaseException:
+                self._rescan = True  # the view may be half updated: read it all again next time
+                raise
+
+    async def _serve(self) -> None:
+        """Plan the queue's lanes to examine, in queue order; start what can start."""
+        view = self._view
+        assert view is not None
+        for record in self._queue.ready():
+            plan = self._planner.plan(view, record.needs, record.tx.priority, self._weigher(record))
+            if plan is None:
+                self._queue.block(record.signature)
+                continue
+            if not await self._start(record, plan, view):
+                self._rescan = True  # the view and the resource service disagree: read it all again
+                self.request_tick()
+                return
+            if plan.victims:
+                return
+            view.take(record.id, record.tx.priority, plan.resource_ids)
 
     def _enqueue(self, record: Record) -> None:
         """Put a queued record in the queue (registration, restore after a restart)."""
@@ -687,7 +695,7 @@ class TransactionService:
             return
         self._restored = True
         self._ids = itertools.count(await self._durable.counter() + 1)
-        docs = sorted((parse_doc(doc) for doc in (await self._durable.load()).values()), key=lambda d: d[1])
+        docs = parse_docs(await self._durable.load())
         results = await self._results.load()
         for tx, order, robots in docs:
             finished = apply_results(tx, results)  # results robots were told were accepted
