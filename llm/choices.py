@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 from .backends.base import Backend, GenerationRequest, Message
+from .correction import FailedAnswer, corrected_chat
 from .exceptions import InvalidResponse
 from .parsing import Environment, check_response, parse_response
 from .prompts import FewShotExample, system_prompt
@@ -90,6 +91,11 @@ class ChoiceSet:
     """Answers filtered out, with reasons."""
 
     @property
+    def failures(self) -> list[FailedAnswer]:
+        """The filtered-out answers with their reasons (what a correction turn tells the model)."""
+        return [FailedAnswer(r.text, r.reason) for r in self.rejected]
+
+    @property
     def message(self) -> str:
         """A plain summary, e.g. for the chat page."""
         if self.choices:
@@ -113,12 +119,18 @@ async def generate_choices(
     text: str,
     environment: Environment,
     settings: ChoiceSettings | None = None,
+    *,
+    corrections: Sequence[Sequence[FailedAnswer]] = (),
 ) -> ChoiceSet:
-    """Generate, validate, merge and filter the answers to ``text``."""
+    """Generate, validate, merge and filter the answers to ``text``.
+
+    ``corrections``: one entry per earlier attempt whose answers all failed, with why
+    (:mod:`~txrobot.llm.correction`); each becomes a correction turn after the request.
+    """
     settings = settings or ChoiceSettings()
     if not text.strip():
         raise ValueError("the request text is empty")
-    messages = chat_for(text, environment, settings)
+    messages = corrected_chat(chat_for(text, environment, settings), text, corrections)
     temperatures = [0.0] + [settings.temperature] * (settings.n - 1)
     requests = [GenerationRequest(messages, t) for t in temperatures]
     schema = response_schema(bounded=True, locations=environment.locations) if settings.guided else None

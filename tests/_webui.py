@@ -51,7 +51,7 @@ class KeywordBackend(Backend):
         self.default = default
 
     async def complete(self, messages, *, temperature=0.0, max_tokens=512, schema=None) -> str:
-        request = messages[-1].content.lower()
+        request = next(m for m in messages if m.role == "user").content.lower()  # not a correction turn
         return next((answer for word, answer in self.answers if word in request), self.default)
 
 

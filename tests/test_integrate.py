@@ -56,7 +56,8 @@ async def test_integrate_quick_runs_every_step_and_a_rerun_resumes(tmp_path):
     steps = state["steps"]
     assert [steps[s]["status"] for s in ("baseline", "fewshot", "temperature")] == ["done"] * 3
     assert steps["lora"]["status"] == "skipped" and "needs a local model" in steps["lora"]["message"]
-    assert steps["self_correction"]["message"] == "self-correction: not available in this build"
+    correction = steps["self_correction"]
+    assert correction["status"] == "done" and "asked again" in correction["message"]
     assert steps["fewshot"]["summary"]["helps"] and len(steps["fewshot"]["summary"]["best"]) >= 2
     assert steps["temperature"]["summary"]["chosen"]["fewshot"] == steps["fewshot"]["summary"]["best"]
     text = (tmp_path / "report.md").read_text()

@@ -2,7 +2,7 @@
 
 ::
 
-    txrobot eval run --backend local --prompt default --out results.json
+    txrobot eval run --backend local --prompt default --out results.json [--retries 1]
     txrobot eval report results.json [more.json ...] [--html] --out DIR
     txrobot eval compare A.json B.json
     txrobot eval fewshot --out DIR [--quick | --items N]      # thesis §5.2.3, resumable
@@ -59,6 +59,10 @@ def _add_run(actions: argparse._SubParsersAction) -> None:
     run.add_argument(
         "--fewshot", default=None,
         help="few-shot examples: a named set, a best-set.json of eval fewshot, or pool ids (aom-0,tsl-1)",
+    )  # fmt: skip
+    run.add_argument(
+        "--retries", type=int, choices=range(4), default=0, metavar="{0..3}",
+        help="self-correction: ask again with the reason when an answer cannot run (default 0)",
     )  # fmt: skip
     run.add_argument("--out", required=True, help="the JSON result file (resumed if it exists)")
 
@@ -164,14 +168,17 @@ def _run(args: argparse.Namespace) -> int:
         ids=tuple(args.ids),
         limit=args.limit,
         evalset=Path(args.evalset) if args.evalset else None,
+        retries=args.retries,
     )
     select_items(config)  # bad filters fail here, before a model loads
     backend = make_backend(config)
     result_file = asyncio.run(_run_and_close(config, backend, _progress(args)))
     overall = summarize(result_file.results).overall
+    retried = sum(1 for result in result_file.results if result.attempts > 1)
+    asked = f", {retried} asked again" if config.retries else ""
     print(
         f"{result_file.label}: {overall.count} item(s), parsable {overall.parsability:.1f} %, "
-        f"mean score {overall.mean_score:.3f} -> {result_file.path}"
+        f"mean score {overall.mean_score:.3f}{asked} -> {result_file.path}"
     )
     return EXIT_OK
 

@@ -102,8 +102,10 @@ export class Chat {
     const classes = ["msg", message.role, message.kind];
     const verdict = message.execution && message.execution.verdict;
     if (message.kind === "verdict") classes.push(message.execution.executed ? "passed" : "rejected");
-    const item = el("li", { class: classes.join(" "), "data-seq": message.seq, "data-kind": message.kind },
-      el("div", { class: "text", text: message.text }));
+    const item = el("li", { class: classes.join(" "), "data-seq": message.seq, "data-kind": message.kind });
+    // e.g. "retried once: <reasons>" when the model was asked again (self-correction): small, muted
+    if (message.note) item.append(el("div", { class: "note", text: message.note }));
+    item.append(el("div", { class: "text", text: message.text }));
     if (message.kind === "choices") item.append(this.renderChoices(message));
     if (verdict && verdict.reasons && verdict.reasons.length && !message.execution.executed) {
       item.append(el("ul", { class: "reasons" }, ...verdict.reasons.map((r) => el("li", { text: r.message }))));

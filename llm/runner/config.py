@@ -17,11 +17,11 @@ __all__ = ["BACKENDS", "IDENTITY_FIELDS", "LEGACY_IDENTITY", "RunConfig"]
 #: and the batch size only changes how fast greedy answers come.
 IDENTITY_FIELDS = (
     "backend", "engine", "model", "base_url", "adapter", "guided", "guide", "prompt", "max_tokens",
-    "categories", "subcategories", "ids", "fewshot",
+    "categories", "subcategories", "ids", "fewshot", "retries",
 )  # fmt: skip
 
 #: What a result file written before a field existed meant by it (every earlier local run used transformers).
-LEGACY_IDENTITY = {"engine": "transformers", "fewshot": []}
+LEGACY_IDENTITY = {"engine": "transformers", "fewshot": [], "retries": 0}
 
 
 @dataclass(frozen=True)
@@ -64,6 +64,9 @@ class RunConfig:
     """A JSONL evaluation set in the packaged set's format (None: the packaged 133-item set)."""
     fewshot: tuple[str, ...] = ()
     """Few-shot candidate ids (``llm/fewshot/pool.jsonl``) appended to the system prompt, in order."""
+    retries: int = 0
+    """Self-correction (0..3): an answer that does not parse or fails the environment checks is asked
+    again with the reason, up to this many times, through the LLM service's correction turn."""
 
     def __post_init__(self) -> None:
         _check(self.backend in BACKENDS, "backend", self.backend, f"one of {', '.join(BACKENDS)}")
@@ -73,6 +76,7 @@ class RunConfig:
         _check(1 <= self.max_tokens <= 4096, "max_tokens", self.max_tokens, "within 1..4096")
         _check(1 <= self.batch <= 256, "batch", self.batch, "within 1..256")
         _check(self.limit is None or self.limit >= 1, "limit", self.limit, "at least 1")
+        _check(0 <= self.retries <= 3, "retries", self.retries, "within 0..3")
         if self.fewshot:
             from ..fewshot.pool import examples_for  # lazy: the few-shot search imports the runner
 
@@ -101,7 +105,8 @@ class RunConfig:
         if self.adapter:
             name += f"+{Path(self.adapter).name}"
         shots = f" +{len(self.fewshot)}-shot" if self.fewshot else ""
-        return f"{name} {self.prompt}{shots} {self.guide if self.guided else 'unguided'}"
+        retries = f" +{self.retries} retr{'y' if self.retries == 1 else 'ies'}" if self.retries else ""
+        return f"{name} {self.prompt}{shots} {self.guide if self.guided else 'unguided'}{retries}"
 
 
 def _check(ok: bool, field: str, value: object, expected: str) -> None:

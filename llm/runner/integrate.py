@@ -8,8 +8,9 @@ Steps, each recorded in ``integrate.json`` when it finishes (a rerun skips it):
    adapter evaluated with the chosen prompt and examples.
 4. ``temperature``: the temperature and multi-response study (§5.2.4) with
    everything chosen so far.
-5. ``self_correction``: re-prompting with the reasons (beyond the thesis),
-   measured when the LLM service offers it.
+5. ``self_correction``: re-prompting with the reasons (beyond the thesis):
+   everything chosen so far evaluated without and with one correction turn
+   (same items, same run), the score gain and the time it costs per request.
 
 Then one report (markdown and HTML) with every step's tables and figures and
 a table setting this model's figures beside the thesis' (the average of its
@@ -20,6 +21,7 @@ the whole pipeline can be tested end to end.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -134,7 +136,8 @@ async def run_integration(
 ) -> dict[str, Any]:
     """Run every step ``integrate.json`` does not mark done, then write the report; returns the state.
 
-    ``self_correction`` says whether the LLM service can re-prompt with the reasons (None: it cannot).
+    ``self_correction`` says whether the LLM service can re-prompt with the reasons (None: ask nobody;
+    the step measures the correction turn of :mod:`txrobot.llm.correction` either way).
     """
     from . import factory
 
@@ -337,11 +340,40 @@ async def _temperature(context: _Context) -> dict[str, Any]:
 
 
 async def _self_correction(context: _Context) -> dict[str, Any]:
-    # llm/ may not import services/: the caller says whether the LLM service offers re-prompting
-    if context.self_correction is None or not context.self_correction():
+    # llm/ may not import services/: a caller may say the LLM service does not offer re-prompting
+    if context.self_correction is not None and not context.self_correction():
         return {"status": "skipped", "message": "self-correction: not available in this build"}
-    message = "self-correction: the LLM service offers it, but txrobot integrate does not measure it yet"
-    return {"status": "skipped", "message": message}
+    settings, chosen = context.settings, context.chosen()
+    folder = settings.out / "self_correction"
+    runs = {}
+    for name, retries in (("without", 0), ("with", 1)):
+        config = settings.run_config(folder / f"{name}.json", retries=retries, **chosen)
+        runs[name] = await context.evaluate(config)
+    summary = {name: {**_figures_of(result), **_timing(result)} for name, result in runs.items()}
+    summary["retried"] = sum(1 for r in runs["with"].results if r.attempts > 1)
+    summary["gain"] = round(summary["with"]["total"] - summary["without"]["total"], 6)
+    summary["chosen"] = _jsonable(chosen)
+    return {"status": "done", "summary": summary, "message": _correction_message(summary)}
+
+
+def _correction_message(summary: dict[str, Any]) -> str:
+    without, with_ = summary["without"], summary["with"]
+
+    def change(key: str, digits: int) -> str:
+        return f"{without[key]:.{digits}f} -> {with_[key]:.{digits}f}"
+
+    return (
+        f"self-correction: total {change('total', 3)} ({summary['gain']:+.3f}), "
+        f"parsable {change('parsability', 1)} %, {summary['retried']} of {with_['items']} asked again; "
+        f"seconds per request: mean {change('mean_s', 2)}, p90 {change('p90_s', 2)}"
+    )
+
+
+def _timing(result: ResultFile) -> dict[str, float]:
+    """Mean and 90th percentile (nearest rank) of the seconds per request."""
+    seconds = sorted(r.seconds for r in result.results) or [0.0]
+    p90 = seconds[max(0, math.ceil(0.9 * len(seconds)) - 1)]
+    return {"mean_s": round(sum(seconds) / len(seconds), 4), "p90_s": round(p90, 4)}
 
 
 _STEP_FUNCTIONS = {

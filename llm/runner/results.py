@@ -60,7 +60,9 @@ class ItemResult:
     score: float
     """The metric against the label (0 when it does not parse)."""
     seconds: float
-    """The backend time of its batch divided by the batch's size."""
+    """The backend time of its batch divided by the batch's size (plus its correction turns' share)."""
+    attempts: int = 1
+    """Answers generated for it: 1, or more where self-correction asked again (absent in older files)."""
 
 
 @dataclass
@@ -167,7 +169,7 @@ def _from_json(data: Any, path: Path) -> ResultFile:
 
 
 def _result(entry: Any) -> ItemResult:
-    if not isinstance(entry, dict) or set(entry) != set(_RESULT_KEYS):
+    if not isinstance(entry, dict) or set(entry) - {"attempts"} != set(_RESULT_KEYS):
         raise ValueError(f"a result needs exactly the keys {', '.join(_RESULT_KEYS)}: {entry!r:.200}")
     return ItemResult(
         id=str(entry["id"]),
@@ -178,6 +180,7 @@ def _result(entry: Any) -> ItemResult:
         error=None if entry["error"] is None else str(entry["error"]),
         score=float(entry["score"]),
         seconds=float(entry["seconds"]),
+        attempts=int(entry.get("attempts", 1)),
     )
 
 

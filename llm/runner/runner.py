@@ -18,9 +18,12 @@ from tqdm import tqdm
 from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from ..backends import Backend, GenerationRequest
+from ..backends.base import Message
 from ..choices import ChoiceSettings, chat_for
+from ..correction import FailedAnswer, corrected_chat
 from ..evalset import EvalItem
-from ..parsing import Environment
+from ..exceptions import InvalidResponse
+from ..parsing import Environment, check_response, parse_response
 from .config import LEGACY_IDENTITY, RunConfig
 from .exceptions import ConfigMismatch, GenerationFailed
 from .factory import schema_digest, schema_for
@@ -87,8 +90,67 @@ async def _run_batch(config: RunConfig, backend: Backend, batch: list[EvalItem],
 
     examples = examples_for(config.fewshot)
     settings = ChoiceSettings(n=1, prompt=config.prompt, max_tokens=config.max_tokens, examples=examples)
-    requests = [GenerationRequest(chat_for(item.prompt, environment, settings), 0.0) for item in batch]
+    chats = [chat_for(item.prompt, environment, settings) for item in batch]
     started = time.perf_counter()
+    answers = await _generate(config, backend, chats, batch, out)
+    share = (time.perf_counter() - started) / len(batch)
+    extra, attempts = await _correct(config, backend, batch, chats, answers, out)
+    out.results.extend(
+        replace(evaluate_answer(item, answer, share + more), attempts=tries)
+        for item, answer, more, tries in zip(batch, answers, extra, attempts, strict=True)
+    )
+    out.generation_seconds += share * len(batch) + sum(extra)
+    out.save()
+
+
+async def _correct(
+    config: RunConfig,
+    backend: Backend,
+    batch: Sequence[EvalItem],
+    chats: Sequence[tuple[Message, ...]],
+    answers: list[str],
+    out: ResultFile,
+) -> tuple[list[float], list[int]]:
+    """Self-correction: ask again, with the reason, for answers that cannot run (``answers`` in place).
+
+    Returns each item's correction seconds and its number of attempts.
+    """
+    environment = Environment.of(DEFAULT_LOCATIONS)
+    extra, attempts = [0.0] * len(batch), [1] * len(batch)
+    turns: list[list[list[FailedAnswer]]] = [[] for _ in batch]
+    for _ in range(config.retries):
+        failing = [(i, why) for i, answer in enumerate(answers) if (why := _failure(answer, environment))]
+        if not failing:
+            break
+        for i, why in failing:
+            turns[i].append([FailedAnswer(answers[i], why)])
+        again = [corrected_chat(chats[i], batch[i].prompt, turns[i]) for i, _ in failing]
+        started = time.perf_counter()
+        corrected = await _generate(config, backend, again, [batch[i] for i, _ in failing], out)
+        share = (time.perf_counter() - started) / len(failing)
+        for (i, _), answer in zip(failing, corrected, strict=True):
+            answers[i], extra[i], attempts[i] = answer, extra[i] + share, attempts[i] + 1
+    return extra, attempts
+
+
+def _failure(answer: str, environment: Environment) -> str | None:
+    """Why ``answer`` cannot run (the parser's or an environment check's reason), or None."""
+    try:
+        check_response(parse_response(answer), environment)
+    except InvalidResponse as exc:
+        return exc.message
+    return None
+
+
+async def _generate(
+    config: RunConfig,
+    backend: Backend,
+    chats: Sequence[tuple[Message, ...]],
+    batch: Sequence[EvalItem],
+    out: ResultFile,
+) -> list[str]:
+    """One greedy answer per chat, or :class:`GenerationFailed` saying what is saved."""
+    requests = [GenerationRequest(chat, 0.0) for chat in chats]
     try:
         answers = await backend.complete_many(
             requests, max_tokens=config.max_tokens, schema=schema_for(config)
@@ -101,17 +163,11 @@ async def _run_batch(config: RunConfig, backend: Backend, batch: list[EvalItem],
             done=len(out.results),
             ids=[item.id for item in batch],
         ) from exc
-    elapsed = time.perf_counter() - started
     if len(answers) != len(batch):
         raise GenerationFailed(
             f"the backend returned {len(answers)} answers for {len(batch)} requests", done=len(out.results)
         )
-    out.results.extend(
-        evaluate_answer(item, answer, elapsed / len(batch))
-        for item, answer in zip(batch, answers, strict=True)
-    )
-    out.generation_seconds += elapsed
-    out.save()
+    return list(answers)
 
 
 def _check_same_run(existing: ResultFile, config: RunConfig, digest: str, schema: str | None) -> None:

@@ -37,6 +37,8 @@ class ChatMessage(BaseModel):
     """How to show it."""
     text: str
     """Human-readable content."""
+    note: str = ""
+    """A small remark the page shows above the content, e.g. that the model was asked again and why."""
     request: str | None = None
     """The LLM request this message belongs to."""
     choices: list[Choice] = Field(default_factory=list)

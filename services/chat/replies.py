@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from txrobot.services.llm import Execution, RequestRecord
 
-__all__ = ["GREETING", "QUIT_REPLY", "choose_prompt", "execution_text", "no_choices_text", "wrong_input_text"]
+__all__ = [
+    "GREETING",
+    "QUIT_REPLY",
+    "choose_prompt",
+    "execution_text",
+    "no_choices_text",
+    "retry_note",
+    "wrong_input_text",
+]
 
 GREETING = 'Tell the robots what to do, for example "drive to the kitchen".'
 QUIT_REPLY = "Back to the start. What should the robots do?"
@@ -28,7 +36,21 @@ def no_choices_text(record: RequestRecord) -> str:
     detail = f" ({record.message})" if record.message else ""
     if record.error:
         return f"The language model failed{detail}. Try again."
-    return f"No valid choice was generated{detail}. Try rephrasing the request."
+    note = retry_note(record)
+    asked = f" It was asked again with the reasons ({note})." if note else ""
+    return f"No valid choice was generated{detail}.{asked} Try rephrasing the request."
+
+
+_TIMES = {1: "once", 2: "twice"}
+
+
+def retry_note(record: RequestRecord) -> str:
+    """E.g. ``retried once: not JSON (...)`` when the model was asked again; empty otherwise."""
+    retries = sum(1 for attempt in record.attempts if attempt.number > 1)
+    if not retries:
+        return ""
+    times = _TIMES.get(retries, f"{retries} times")
+    return f"retried {times}: {'; '.join(record.retry_reasons) or 'no reason recorded'}"
 
 
 def execution_text(number: int, execution: Execution) -> str:

@@ -24,7 +24,15 @@ from .config import ChatConfig
 from .exceptions import EmptyMessage, InvalidChatTransition, TooManySessions, UnknownSession
 from .inputs import Pick, Quit, parse_choice_input
 from .messages import MessageKind
-from .replies import GREETING, QUIT_REPLY, choose_prompt, execution_text, no_choices_text, wrong_input_text
+from .replies import (
+    GREETING,
+    QUIT_REPLY,
+    choose_prompt,
+    execution_text,
+    no_choices_text,
+    retry_note,
+    wrong_input_text,
+)
 from .session import ChatSession
 from .states import ChatState
 
@@ -143,13 +151,7 @@ class ChatService:
             raise
         if record.state is RequestState.READY:
             session.offer(record.id, record.choices)
-            session.say(
-                "bot",
-                choose_prompt(len(record.choices)),
-                MessageKind.CHOICES,
-                request=record.id,
-                choices=record.choices,
-            )
+            self._offer_choices(session, record)
             return
         session.reset("send")
         session.say("bot", self._nothing_to_choose(record), MessageKind.ERROR, request=record.id)
@@ -197,8 +199,23 @@ class ChatService:
             request=request,
             execution=execution,
         )
+        record = self.llm.get(request)
+        renewed = record.state is RequestState.READY and record.choices != session.choices
+        if not execution.executed and renewed:
+            session.choices = list(record.choices)  # the twin rejected them all: the correction's choices
+            self._offer_choices(session, record)
 
     # -- helpers -------------------------------------------------------------
+
+    def _offer_choices(self, session: ChatSession, record: RequestRecord) -> None:
+        session.say(
+            "bot",
+            choose_prompt(len(record.choices)),
+            MessageKind.CHOICES,
+            request=record.id,
+            choices=record.choices,
+            note=retry_note(record),
+        )
 
     def _nothing_to_choose(self, record: RequestRecord) -> str:
         if record.state is RequestState.GENERATING:

@@ -3,10 +3,11 @@
 from .collaborators import Evaluator, Locations, Transactions, Triggers
 from .config import LLMServiceConfig
 from .exceptions import Busy, InvalidTransition, NoSuchChoice, TwinUnavailable, UnknownRequest
-from .records import Execution, RequestRecord, RequestState
+from .records import Attempt, Execution, RequestRecord, RequestState
 from .service import LLMService
 
 __all__ = [
+    "Attempt",
     "Busy",
     "Evaluator",
     "Execution",

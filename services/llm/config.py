@@ -27,9 +27,21 @@ class LLMServiceConfig:
     """Mode of the triggers a chosen answer registers (once, repeat, permanent)."""
     evaluate: bool = True
     """Run a chosen answer on the twin first, when an evaluator is present."""
+    retries: int = 1
+    """Self-correction: how many times (0..3) a request whose every answer failed is asked again, the
+    model told why each failed (the parser's or an environment check's reason, the twin's failure).
+    A generation with no usable answer retries at once; a twin rejection retries once every choice
+    on offer was rejected. 0 turns it off."""
+    retry_budget_s: float = 30.0
+    """Time all correction turns of one request may take together (seconds, above 0); a turn still
+    running then is cut off and the request keeps what it had."""
 
     def __post_init__(self) -> None:
         if self.max_text_chars < 1 or self.max_pending < 1 or self.history < 1:
             raise ValueError("max_text_chars, max_pending and history must be at least 1")
         if self.trigger_mode not in ("once", "repeat", "permanent"):
             raise ValueError(f"unknown trigger mode {self.trigger_mode!r}")
+        if not 0 <= self.retries <= 3:
+            raise ValueError(f"retries must be within 0..3, got {self.retries}")
+        if not 0 < self.retry_budget_s <= 600:
+            raise ValueError(f"retry_budget_s must be within (0, 600], got {self.retry_budget_s}")

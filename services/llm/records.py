@@ -12,7 +12,7 @@ from txrobot.shared.verdict import Verdict
 
 from .exceptions import InvalidTransition
 
-__all__ = ["Execution", "RequestRecord", "RequestState"]
+__all__ = ["Attempt", "Execution", "RequestRecord", "RequestState"]
 
 
 class RequestState(StrEnum):
@@ -29,8 +29,29 @@ class RequestState(StrEnum):
 _ALLOWED = {
     RequestState.GENERATING: {RequestState.READY, RequestState.NO_CHOICES, RequestState.FAILED},
     RequestState.READY: {RequestState.EVALUATING},
-    RequestState.EVALUATING: {RequestState.EXECUTED, RequestState.READY},
+    RequestState.EVALUATING: {RequestState.EXECUTED, RequestState.READY, RequestState.GENERATING},
 }
+# evaluating → generating: the twin rejected the last choice on offer and a correction turn runs
+
+
+class Attempt(BaseModel):
+    """One round of generation for a request: the first, or a correction turn (self-correction)."""
+
+    number: int
+    """1: the first generation; 2, 3, ...: the correction turns."""
+    cause: str = "first"
+    """What made it necessary: ``first``; ``generation`` (no answer could run) or ``twin`` (the twin
+    rejected every choice on offer)."""
+    reasons: list[str] = Field(default_factory=list)
+    """Why the previous attempt's answers failed, in plain words, as the model was told (empty: first)."""
+    choices: list[Choice] = Field(default_factory=list)
+    """The valid, distinct answers it produced."""
+    rejected: list[Rejected] = Field(default_factory=list)
+    """The answers it filtered out, with their reasons."""
+    seconds: float | None = None
+    """How long it took (None: still running, or cut off by a restart)."""
+    error: str | None = None
+    """Why it produced nothing (the backend failed, the time bound cut it off), or None."""
 
 
 class Execution(BaseModel):
@@ -38,6 +59,8 @@ class Execution(BaseModel):
 
     request: str
     choice: int
+    attempt: int = 1
+    """The attempt whose choices ``choice`` indexes (a correction turn offers new choices)."""
     verdict: Verdict | None = None
     """The twin's verdict (None: not evaluated, no twin present)."""
     executed: bool = False
@@ -60,6 +83,8 @@ class RequestRecord(BaseModel):
     rejected: list[Rejected] = Field(default_factory=list)
     executions: list[Execution] = Field(default_factory=list)
     """Every choice tried, in order (a twin rejection lets the user pick again)."""
+    attempts: list[Attempt] = Field(default_factory=list)
+    """Every generation round, first and correction turns, in order (empty in records from before)."""
     error: str | None = None
 
     def move(self, target: RequestState, call: str) -> None:
@@ -84,9 +109,27 @@ class RequestRecord(BaseModel):
         self.error = reason
         self.message = f"The request was cut off: {reason}. Send it again."
 
+    @property
+    def attempt(self) -> int:
+        """The number of the attempt whose choices are on offer (1 in records from before attempts)."""
+        offering = [a.number for a in self.attempts if a.choices]
+        return offering[-1] if offering else 1
+
+    @property
+    def retry_reasons(self) -> list[str]:
+        """Every distinct reason the model was given in a correction turn, in order."""
+        return list(dict.fromkeys(r for a in self.attempts for r in a.reasons))
+
     def fill(self, result: ChoiceSet) -> None:
         """Take the generated choices."""
         self.choices = [choice.model_copy(deep=True) for choice in result.choices]
         self.rejected = [rejected.model_copy() for rejected in result.rejected]
         self.message = result.message
         self.move(RequestState.READY if result.choices else RequestState.NO_CHOICES, "generate")
+
+    def take_correction(self, result: ChoiceSet) -> None:
+        """After a twin-triggered correction turn: offer its choices, or keep the rejected ones."""
+        if result.choices:
+            self.fill(result)
+        else:
+            self.move(RequestState.READY, "choose")  # nothing new runs; the user may still quit

@@ -11,6 +11,12 @@ collection as it changes; the API-facing calls return only once the change
 is committed, and :meth:`LLMService.start` brings the records back. A request
 a restart cut off (generating or evaluating) comes back ``failed`` with the
 reason ``"gateway restarted"``.
+
+Self-correction: when no answer of a request can run (each failed parsing or
+an environment check, or the twin rejected every choice on offer), the model
+is asked again with the reasons (:mod:`txrobot.llm.correction`), at most
+``config.retries`` times within ``config.retry_budget_s``; every attempt is
+kept on the record and announced as ``llm.retry``.
 """
 
 from __future__ import annotations
@@ -18,25 +24,29 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
+import json
 import logging
+import time
 from collections import OrderedDict
 from typing import Any
 
 from txrobot.llm import BackendError, Environment, translate
 from txrobot.llm.backends import Backend
-from txrobot.llm.choices import ChoiceSettings, generate_choices
+from txrobot.llm.choices import ChoiceSet, ChoiceSettings, generate_choices
+from txrobot.llm.correction import FailedAnswer, plain_reasons
 from txrobot.services.durable import Durable
 from txrobot.services.exceptions import InvalidArgument, ServiceError
 from txrobot.shared.bus import Bus
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.store import Store
 from txrobot.shared.timestamps import wall_time
+from txrobot.shared.verdict import Verdict
 
 from ._plan import Plan, plan_of, register_plan
 from .collaborators import Evaluator, Locations, Transactions, Triggers
 from .config import LLMServiceConfig
 from .exceptions import Busy, NoSuchChoice, TwinUnavailable, UnknownRequest
-from .records import Execution, RequestRecord, RequestState
+from .records import Attempt, Execution, RequestRecord, RequestState
 
 __all__ = ["COLLECTION", "RESTART_REASON", "LLMService"]
 
@@ -71,6 +81,7 @@ class LLMService:
         self.config = config or LLMServiceConfig()
         self._records: OrderedDict[str, RequestRecord] = OrderedDict()
         self._generated: dict[str, asyncio.Event] = {}
+        self._settings: dict[str, ChoiceSettings] = {}  # what each request generates with (for retries)
         self._ids = itertools.count(1)
         self._pending = 0
         self._tasks: set[asyncio.Task] = set()
@@ -101,6 +112,7 @@ class LLMService:
         self._durable.count(n)  # ids are never reused, across restarts too
         record = RequestRecord(id=f"{_PREFIX}{n}", text=text, created_at=wall_time())
         self._remember(record)
+        self._settings[record.id] = settings or self.config.choices
         self._pending += 1
         await self._publish("llm.request.received", record)
         task = asyncio.create_task(self._generate(record, settings or self.config.choices))
@@ -143,7 +155,7 @@ class LLMService:
         if record.state is RequestState.READY and not 0 <= index < len(record.choices):
             raise NoSuchChoice(f"request {request_id} has no choice {index}", request=request_id, index=index)
         record.move(RequestState.EVALUATING, "choose")
-        execution = Execution(request=request_id, choice=index)
+        execution = Execution(request=request_id, choice=index, attempt=record.attempt)
         record.executions.append(execution)
         try:
             return await self._run_choice(record, execution)
@@ -162,14 +174,18 @@ class LLMService:
             )
             plan = plan_of(translation, self._transactions, self._triggers)
             if not await self._evaluate(record, execution, plan):
-                record.move(RequestState.READY, "choose")
-                self._save(record)
+                if self._twin_rejected_all(record) and self._may_correct(record):
+                    await self._correct_after_twin(record)
+                else:
+                    record.move(RequestState.READY, "choose")
+                    self._save(record)
                 return execution
             await register_plan(plan, execution, self._transactions, self._triggers)
         except BaseException:
-            if record.state is RequestState.EVALUATING:
+            if record.state in (RequestState.EVALUATING, RequestState.GENERATING):
                 record.move(RequestState.READY, "choose")
                 self._save(record)
+                self._wake_waiters(record)
             raise
         record.move(RequestState.EXECUTED, "choose")
         self._save(record)
@@ -204,6 +220,7 @@ class LLMService:
         while len(self._records) > self.config.history:
             old, _ = self._records.popitem(last=False)
             self._generated.pop(old, None)
+            self._settings.pop(old, None)
             self._durable.drop(old)
 
     def _save(self, record: RequestRecord) -> None:
@@ -222,20 +239,117 @@ class LLMService:
 
     async def _produce(self, record: RequestRecord, settings: ChoiceSettings) -> None:
         try:
-            result = await generate_choices(self.backend, record.text, self.environment(), settings)
-        except (BackendError, ValueError) as exc:
-            record.error = str(exc)
-            record.message = f"The language model failed: {exc}"
-            record.move(RequestState.FAILED, "generate")
-            self._save(record)
-            await self._publish("llm.failed", record, error=record.error)
-            return
+            attempt, started = self._begin(record, "first", []), _now()
+            try:
+                result = await generate_choices(self.backend, record.text, self.environment(), settings)
+            except (BackendError, ValueError) as exc:
+                self._end(attempt, started, error=str(exc))
+                record.error = str(exc)
+                record.message = f"The language model failed: {exc}"
+                record.move(RequestState.FAILED, "generate")
+                self._save(record)
+                await self._publish("llm.failed", record, error=record.error)
+                return
+            self._end(attempt, started, result)
+            if not result.choices and self._may_correct(record):
+                result = await self._correct(record, settings, "generation") or result
         finally:
             self._pending -= 1
         record.fill(result)
+        await self._announce_choices(record)
+
+    async def _announce_choices(self, record: RequestRecord) -> None:
         self._save(record)  # kept and announced in the same step
         data = record.model_dump(mode="json", by_alias=True, include={"choices", "rejected", "message"})
-        await self._publish("llm.choices.ready", record, **data)
+        await self._publish("llm.choices.ready", record, **data, attempt=record.attempt)
+
+    # -- self-correction ----------------------------------------------------
+
+    def _begin(self, record: RequestRecord, cause: str, reasons: list[str]) -> Attempt:
+        attempt = Attempt(number=len(record.attempts) + 1, cause=cause, reasons=reasons)
+        record.attempts.append(attempt)
+        return attempt
+
+    def _end(
+        self, attempt: Attempt, started: float, result: ChoiceSet | None = None, *, error: str | None = None
+    ) -> None:
+        attempt.seconds = round(_now() - started, 3)
+        attempt.error = error
+        if result is not None:
+            attempt.choices = [choice.model_copy(deep=True) for choice in result.choices]
+            attempt.rejected = [rejected.model_copy() for rejected in result.rejected]
+
+    def _may_correct(self, record: RequestRecord) -> bool:
+        """Whether a correction turn is left: retries and time, and reasons to give."""
+        corrections = [a for a in record.attempts if a.number > 1]
+        if len(corrections) >= self.config.retries or any(a.error for a in record.attempts):
+            return False
+        failures = self._failures(record)
+        return self._budget_left(record) > 0 and bool(failures and failures[-1])
+
+    def _budget_left(self, record: RequestRecord) -> float:
+        spent = sum(a.seconds or 0.0 for a in record.attempts if a.number > 1)
+        return self.config.retry_budget_s - spent
+
+    def _failures(self, record: RequestRecord) -> list[list[FailedAnswer]]:
+        """Per attempt, its answers that failed and why: the parser's or a check's reason, the twin's."""
+        return [
+            [FailedAnswer(r.text, r.reason) for r in attempt.rejected] + _twin_failures(record, attempt)
+            for attempt in record.attempts
+        ]
+
+    def _twin_rejected_all(self, record: RequestRecord) -> bool:
+        """Whether the twin rejected every choice on offer (each was picked and failed there)."""
+        current = record.attempt
+        rejected = {
+            e.choice
+            for e in record.executions
+            if e.attempt == current and e.verdict is not None and not e.verdict.passed
+        }
+        return bool(record.choices) and rejected >= set(range(len(record.choices)))
+
+    async def _correct(self, record: RequestRecord, settings: ChoiceSettings, cause: str) -> ChoiceSet | None:
+        """Correction turns until one offers a choice or none is left; the last finished result, if any."""
+        result = None
+        while self._may_correct(record):
+            turns = [failed for failed in self._failures(record) if failed]
+            budget = self._budget_left(record)
+            attempt, started = self._begin(record, cause, plain_reasons(turns[-1])), _now()
+            self._save(record)
+            await self._publish(
+                "llm.retry", record, attempt=attempt.number, cause=cause, reasons=attempt.reasons
+            )
+            try:
+                async with asyncio.timeout(budget):
+                    result = await generate_choices(
+                        self.backend, record.text, self.environment(), settings, corrections=turns
+                    )
+            except TimeoutError:
+                bound = f"{self.config.retry_budget_s:g} s"
+                self._end(attempt, started, error=f"cut off: the corrections' time bound of {bound} passed")
+                break
+            except (BackendError, ValueError) as exc:
+                self._end(attempt, started, error=f"the language model failed: {exc}")
+                break
+            self._end(attempt, started, result)
+            if result.choices:
+                break
+        self._save(record)
+        return result
+
+    async def _correct_after_twin(self, record: RequestRecord) -> None:
+        """The twin rejected every choice on offer: a correction turn in place of the choices."""
+        record.move(RequestState.GENERATING, "choose")
+        self._generated[record.id] = asyncio.Event()  # waiters wait for the new choices
+        self._pending += 1
+        try:
+            settings = self._settings.get(record.id, self.config.choices)
+            result = await self._correct(record, settings, "twin")
+        finally:
+            self._pending -= 1
+        record.take_correction(result or ChoiceSet(request=record.text))
+        await self._announce_choices(record)
+        self._wake_waiters(record)
 
     async def _restore(self) -> None:
         """Bring back the kept records, oldest first; a request a restart cut off becomes failed."""
@@ -280,6 +394,30 @@ class LLMService:
     async def _publish(self, topic: str, record: RequestRecord, **extra: Any) -> None:
         payload = {"request": record.id, "state": record.state.value, "text": record.text, **extra}
         await self._bus.publish(topic, payload, source="llm")
+
+
+def _now() -> float:
+    """Monotonic seconds (the attempts' durations and the corrections' time bound)."""
+    return time.monotonic()
+
+
+def _twin_failures(record: RequestRecord, attempt: Attempt) -> list[FailedAnswer]:
+    """The choices of ``attempt`` the twin rejected, each with the twin's reasons."""
+    failed: dict[int, FailedAnswer] = {}  # a choice picked twice is told once
+    for execution in record.executions:
+        verdict = execution.verdict
+        if execution.attempt != attempt.number or verdict is None or verdict.passed:
+            continue
+        if execution.choice < len(attempt.choices):
+            answer = json.dumps(attempt.choices[execution.choice].response.model_dump(mode="json"))
+            failed[execution.choice] = FailedAnswer(answer, _twin(verdict))
+    return list(failed.values())
+
+
+def _twin(verdict: Verdict) -> str:
+    """The twin's reasons in plain words, with their failure codes."""
+    parts = [f"{reason.message} ({reason.code.value})" for reason in verdict.reasons] or ["no reason given"]
+    return "the digital twin rejected it: " + "; ".join(parts)
 
 
 def _number(request_id: str) -> int:
