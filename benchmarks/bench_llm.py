@@ -10,7 +10,10 @@ Engines (issue 17), one run, the same merged GGUF, the same thread count:
 * the 133-item evaluation with the default runner settings (``--eval``);
 * a fresh process: load, warm-up from the prefix cache on disk, first answer,
   peak memory (``--startup``); ``txrobot up --robots 2`` to "language model
-  ready" and its resident memory (``--up``).
+  ready" and its resident memory (``--up``);
+* a stop during a cold warm-up (``--stop``): how long ``aclose`` takes while
+  the ~2,400-token prefix is being computed, against the computation it used
+  to wait for, and ``txrobot up`` stopped by SIGTERM in that state.
 
 The issue-5 sections (transformers engine: each guide's speed and compile,
 whitespace, prefix reuse) run with ``--guides``.
@@ -26,13 +29,14 @@ whitespace, prefix reuse) run with ``--guides``.
 * prefix reuse: the same request with the system prompt's keys/values cold
   (computed) and warm (reused).
 
-    .venv/bin/python benchmarks/bench_llm.py [--threads 2] [--eval] [--startup] [--up] [--guides]
+    .venv/bin/python benchmarks/bench_llm.py [--threads 2] [--eval] [--startup] [--up] [--stop] [--guides]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import json
 import os
@@ -382,6 +386,79 @@ def _up(engine: str) -> list:
     return [engine, ready, memory.get("VmRSS"), memory.get("VmHWM")]
 
 
+def _cold_prefix(threads: int, stop_after: float | None) -> float:
+    """Seconds from the stop (``stop_after`` s into a cold warm-up) until ``aclose`` returns; with
+    ``stop_after`` None, the whole cold computation (what a stop waited for before the abort)."""
+    with tempfile.TemporaryDirectory() as cache:
+        config = LocalModelConfig(adapter=None, cache_dir=Path(cache), max_batch=2, threads=threads)
+        backend = LlamaCppBackend(config)
+        backend._ensure_loaded()
+        messages = list(_ask("hello").messages)
+
+        async def stop() -> float:
+            warming = asyncio.create_task(backend.warm(messages, None))
+            if stop_after is None:
+                started = time.perf_counter()
+                await warming
+                return time.perf_counter() - started
+            await asyncio.sleep(stop_after)
+            started = time.perf_counter()
+            await backend.aclose()
+            seconds = time.perf_counter() - started
+            with contextlib.suppress(Exception):
+                await warming
+            return seconds
+
+        seconds = asyncio.run(stop())
+        asyncio.run(backend.aclose())
+        return seconds
+
+
+def _stop_up(after: float) -> list:
+    """``txrobot up`` with an empty prefix cache (the merged model linked in), SIGTERM ``after`` s past
+    "API at": seconds to exit, and the exit status."""
+    with tempfile.TemporaryDirectory() as state, tempfile.TemporaryDirectory() as cache:
+        llama = LlamaCppBackend(LocalModelConfig())
+        model = llama._model_file()  # merged (or found merged) in the default cache
+        (Path(cache) / model.name).symlink_to(model.resolve())
+        env = {**os.environ, "TXROBOT_STATE_DIR": state, "TXROBOT_LLM_CACHE": cache}
+        env.pop("TXROBOT_LLM_ENGINE", None)  # the default engine
+        txrobot = str(Path(sys.executable).with_name("txrobot"))
+        command = [txrobot, "up", "--robots", "0", "--port", "0", "--robot-port", "0"]
+        process = subprocess.Popen(
+            command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        try:
+            assert process.stdout is not None
+            for line in process.stdout:
+                if "API at" in line:
+                    break
+            time.sleep(after)
+            started = time.perf_counter()
+            process.send_signal(signal.SIGTERM)
+            status = process.wait(timeout=60)
+            seconds = time.perf_counter() - started
+        finally:
+            if process.poll() is None:
+                process.kill()
+    return [f"txrobot up, SIGTERM {after:.0f} s into a cold warm-up", seconds, status]
+
+
+def _stops(args) -> None:
+    full = _cold_prefix(args.threads, None)
+    stops = [_cold_prefix(args.threads, 0.5 + i) for i in range(args.reps)]
+    rows = [
+        ["cold prefix computed to the end (what a stop waited for)", full, None],
+        [f"aclose during it (median of {args.reps})", median(stops), None],
+        _stop_up(2.0),
+    ]
+    sooner = full / median(stops)
+    print_table(
+        ["stop", "seconds", "exit status"], rows, formats=[None, ".2f", None],
+        title=f"a stop during the cold warm-up ({args.threads} thread(s)): {sooner:.0f}x sooner than waiting",
+    )  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--threads", type=int, default=2, help="threads of every engine (default 2)")
@@ -397,6 +474,7 @@ def main() -> None:
     parser.add_argument("--eval-transformers", action="store_true", help="and on the transformers engine")
     parser.add_argument("--startup", action="store_true", help="a fresh process per engine: load, warm, RSS")
     parser.add_argument("--up", action="store_true", help="txrobot up --robots 2: time to ready, memory")
+    parser.add_argument("--stop", action="store_true", help="a stop during a cold warm-up: how long it takes")
     parser.add_argument("--guides", action="store_true", help="the issue-5 sections (transformers guides)")
     parser.add_argument("--max-tokens", type=int, default=96, help="--guides: tokens per answer")
     parser.add_argument("--skip-whitespace", action="store_true", help="--guides: skip compact/free")
@@ -455,6 +533,8 @@ def main() -> None:
             ["engine", "to ready s", "RSS MB", "peak RSS MB"], [_up(e) for e in engines],
             formats=[None, ".1f", ".0f", ".0f"], title="txrobot up --robots 2 (simulated Loomos)",
         )  # fmt: skip
+    if args.stop:
+        _stops(args)
     print(f"this process: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     if args.guides:
         _issue5(args)

@@ -199,3 +199,68 @@ def test_the_cache_dir_defaults_beside_the_model(monkeypatch, tmp_path):
     assert cache_dir_for(LocalModelConfig(model_dir=tmp_path)) == tmp_path / ".cache"
     monkeypatch.setenv("TXROBOT_LLM_CACHE", str(tmp_path / "elsewhere"))
     assert cache_dir_for(LocalModelConfig(model_dir=tmp_path)) == Path(tmp_path / "elsewhere")
+
+
+async def test_aclose_stops_a_cold_warm_up_within_a_chunk_and_the_backend_loads_again(tmp_path):
+    """A stop during the ~2,400-token prefix computation (15-40 s on 2 cores) returns at once."""
+    import asyncio
+    import time
+
+    from txrobot.llm import BackendError
+
+    backend = LlamaCppBackend(LocalModelConfig(adapter=None, cache_dir=tmp_path, max_batch=2))
+    warming = asyncio.create_task(backend.warm([SYSTEM, Message("user", "hello")], SCHEMA))
+    await asyncio.sleep(0.5)
+    started = time.perf_counter()
+    await backend.aclose()
+    assert time.perf_counter() - started < 5
+    with pytest.raises(BackendError, match="stopped") as stopped:
+        await asyncio.wait_for(warming, 5)
+    assert stopped.value.kind == "stopped"
+    assert not backend.loaded and list(tmp_path.glob("prefix-*.state")) == []  # no partial state saved
+    answer = backend.generate([ask("Say hi", system=Message("system", "Answer briefly."))], max_tokens=4)
+    assert answer[0].tokens > 0 and backend.loaded
+
+
+def test_the_default_engine_is_llamacpp_where_installed_else_transformers_saying_why(monkeypatch, caplog):
+    import txrobot.llm.backends.factory as factory
+    from txrobot.llm.backends import default_engine
+
+    monkeypatch.delenv("TXROBOT_LLM_ENGINE", raising=False)
+    assert default_engine() == "llamacpp"
+    monkeypatch.setattr(factory, "_llama_cpp_installed", lambda: False)
+    factory._log_fallback.cache_clear()
+    with caplog.at_level("WARNING", logger=factory.__name__):
+        assert default_engine() == "transformers"
+    assert "llama-cpp-python is not installed" in caplog.text
+    monkeypatch.setenv("TXROBOT_LLM_ENGINE", "llamacpp")
+    assert default_engine() == "llamacpp"
+
+
+async def test_aclose_stops_a_long_generation_between_steps(tmp_path):
+    import asyncio
+    import time
+
+    from txrobot.llm import BackendError
+
+    backend = LlamaCppBackend(LocalModelConfig(adapter=None, cache_dir=tmp_path, max_batch=2))
+    story = ask("Tell me a long story about a robot.", system=Message("system", "You tell long stories."))
+    backend.generate([story], max_tokens=1, guide=None)  # loaded, prefix computed
+    generating = asyncio.create_task(backend.complete_many([story] * 2, max_tokens=2048))
+    await asyncio.sleep(0.5)
+    started = time.perf_counter()
+    await backend.aclose()
+    assert time.perf_counter() - started < 5
+    with pytest.raises(BackendError, match="stopped"):
+        await asyncio.wait_for(generating, 5)
+    assert not backend.loaded
+
+
+def test_a_restart_restores_the_prefix_though_the_merge_cache_touched_the_merged_model(llama):
+    """Regression: the key of a prefix state held the merged file's mtime, which every start's merge
+    lookup updates, so no start ever found the state it saved (cold warm-ups of 15-40 s)."""
+    restarted = make_backend("local", engine="llamacpp", max_batch=8)
+    assert isinstance(restarted, LlamaCppBackend)
+    restarted.prepare([SYSTEM, Message("user", "hello")], SCHEMA)
+    assert restarted.model_path == llama.model_path
+    assert restarted.prefix_stats == {"memory": 0, "disk": 1, "computed": 0}

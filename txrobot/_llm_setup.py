@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import time
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -74,29 +73,23 @@ def backend_of(args: argparse.Namespace) -> Backend | None:
 async def warm_up(service: LLMService) -> None:
     """Load a local model and compute (or restore) the system prompt's prefix, so the first request is quick.
 
-    The llama.cpp engine restores the prefix from its cache on disk and compiles the guide; the
-    transformers engine computes the prefix with a one-token answer. Other backends need nothing.
+    Until it ends, ``GET /llm`` and ``/health`` say ``warming`` and ``POST /llm/requests`` answers 503
+    with ``Retry-After`` (:func:`txrobot.llm.backends.readiness_of`); "language model ready" is
+    printed once the model is warm. Backends without a local model need nothing.
     """
+    from txrobot.llm.backends import warm_backend
     from txrobot.llm.choices import chat_for
     from txrobot.llm.vocabulary import response_schema
 
-    backend = service.backend
-    load = getattr(backend, "load", None)
-    if load is None:
+    if getattr(service.backend, "load", None) is None:
         return
-    started = time.perf_counter()
     try:
-        await load()
         environment = service.environment()
         messages = chat_for("hello", environment, service.config.choices)
         schema = response_schema(bounded=True, locations=environment.locations)
-        warm = getattr(backend, "warm", None)
-        if warm is not None:
-            await warm(list(messages), schema)
-        else:
-            await backend.complete(list(messages), max_tokens=1, schema=schema)
+        warmed = await warm_backend(service.backend, messages, schema)
     except Exception as exc:  # the API still serves; requests will report the failure
         print(f"txrobot up: the language model could not be loaded: {exc}", flush=True)
         return
     with contextlib.suppress(Exception):
-        print(f"txrobot up: language model ready ({time.perf_counter() - started:.1f} s)", flush=True)
+        print(f"txrobot up: language model ready ({warmed.seconds or 0:.1f} s)", flush=True)

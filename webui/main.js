@@ -62,6 +62,20 @@ async function applyRole() {
   chat.setReadOnly(viewer, WATCH_ONLY);
 }
 
+const WARMING = "The language model is warming up; the chat answers once it is ready.";
+
+// After a start the model warms for a few seconds (GET /llm says "warming"); a message sent meanwhile
+// waits for it, so say why.
+async function watchWarmUp() {
+  try {
+    while ((await api("GET", "/llm")).state === "warming") {
+      notify(WARMING);
+      await new Promise((resolve) => setTimeout(resolve, 1000));
+    }
+  } catch { /* no language model: the chat says so when used */ }
+  if ($("notice").textContent === WARMING) notify("");
+}
+
 async function connect() {
   $("token-form").hidden = Boolean(token());
   if (!token()) { $("token-input").focus(); return; }
@@ -71,6 +85,7 @@ async function connect() {
     await loadWorld();
     await chat.start();
     notify("");
+    watchWarmUp();
     if (!chat.readOnly) $("message").focus();
   } catch (error) {
     if (error instanceof ApiError && error.status === 401) {

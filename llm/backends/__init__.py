@@ -12,6 +12,7 @@ from txrobot.shared._lazy import lazy_exports
 if TYPE_CHECKING:
     from ._default_adapter import DEFAULT_ADAPTER, default_adapter
     from ._guides import GUIDES
+    from ._readiness import Readiness, WarmUp, readiness_of, warm_backend
     from ._results import Generation, RunStats
     from .base import Backend, GenerationRequest, Message
     from .factory import BACKENDS, DEFAULT_ADAPTER_CHOICE, ENGINES, default_engine, local_config, make_backend
@@ -36,12 +37,16 @@ __all__ = [
     "LocalModelConfig",
     "Message",
     "OpenAICompatibleBackend",
+    "Readiness",
     "RunStats",
+    "WarmUp",
     "default_adapter",
     "default_engine",
     "local_config",
     "make_backend",
     "model_location",
+    "readiness_of",
+    "warm_backend",
 ]
 
 lazy_exports(
@@ -49,6 +54,7 @@ lazy_exports(
     {
         "._default_adapter": ("DEFAULT_ADAPTER", "default_adapter"),
         "._guides": ("GUIDES",),
+        "._readiness": ("Readiness", "WarmUp", "readiness_of", "warm_backend"),
         ".base": ("Backend", "GenerationRequest", "Message"),
         "._results": ("Generation", "RunStats"),
         ".factory": (

@@ -5,6 +5,10 @@ values); each answer decodes in its own sequence 1..n, which starts as a copy
 of sequence 0 (in llama.cpp's unified KV cache a copy shares the cells, it
 copies nothing) and is removed when the answer ends. Several sequences are
 decoded in one ``llama_decode`` call per step.
+
+A stop (``should_stop``, e.g. the backend closing) ends a decode within one
+graph node: llama.cpp's abort callback asks it between the nodes of a long
+call (a prompt of many tokens), and every call asks it first.
 """
 
 from __future__ import annotations
@@ -22,9 +26,16 @@ from typing import Any
 
 import numpy as np
 
+from ..exceptions import BackendError
+
 __all__ = ["BatchEntry", "LlamaEngine", "ThreadTuner"]
 
 PREFIX_SEQ = 0
+#: Calls of more tokens than this may be aborted midway; shorter ones (decoding steps, ~20 ms) are
+#: checked before they start, which saves ~600 Python callbacks a step (~1.5 % of its time).
+_ABORTABLE_TOKENS = 16
+#: llama_decode's status when the abort callback stopped it.
+_ABORTED = 2
 
 
 @dataclass(frozen=True)
@@ -118,6 +129,7 @@ class LlamaEngine:
         n_batch: int = 512,
         flash_attn: bool = False,
         kv_type: str = "f16",
+        should_stop: Callable[[], bool] | None = None,
     ) -> None:
         import llama_cpp
 
@@ -165,6 +177,12 @@ class LlamaEngine:
         """Picks the thread count of decoding steps (None: always ``threads``)."""
         self.batch_tuner: ThreadTuner | None = None
         """Picks the thread count of prompt chunks (None: always ``threads``)."""
+        self.should_stop = should_stop or (lambda: False)
+        """Asked before each decode and between the graph nodes of a long one: True aborts it."""
+        # C keeps only the pointer: the ctypes object must live as long as the context
+        self._abort = llama_cpp.ggml_abort_callback(lambda _data: bool(self.should_stop()))
+        self._no_abort = ctypes.cast(None, llama_cpp.ggml_abort_callback)
+        self._abortable = False
 
     def set_threads(self, threads: int) -> None:
         if threads != self.threads:
@@ -233,7 +251,10 @@ class LlamaEngine:
         wanted = [i for i, e in enumerate(entries) if e.logits]
         out = np.empty((len(wanted), self.n_vocab), dtype=np.float32)
         row = 0
+        self._set_abortable(len(entries) > _ABORTABLE_TOKENS)
         for start in range(0, len(entries), self.n_batch):
+            if self.should_stop():
+                raise BackendError("generation stopped: the backend is closing", kind="stopped")
             chunk = entries[start : start + self.n_batch]
             batch = self._batch
             batch.n_tokens = len(chunk)
@@ -244,6 +265,8 @@ class LlamaEngine:
                 batch.seq_id[i][0] = entry.seq
                 batch.logits[i] = entry.logits
             status = self._lib.llama_decode(self.ctx, batch)
+            if status == _ABORTED:
+                raise BackendError("generation stopped: the backend is closing", kind="stopped")
             if status != 0:
                 raise RuntimeError(f"llama_decode failed ({status}): the KV cache may be full")
             for i, entry in enumerate(chunk):
@@ -252,6 +275,12 @@ class LlamaEngine:
                     out[row] = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
                     row += 1
         return out
+
+    def _set_abortable(self, abortable: bool) -> None:
+        if abortable != self._abortable:
+            callback = self._abort if abortable else self._no_abort
+            self._lib.llama_set_abort_callback(self.ctx, callback, None)
+            self._abortable = abortable
 
     def copy_prefix(self, seq: int) -> None:
         """Sequence ``seq`` starts as the prefix (shared cells, no copy)."""

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import importlib.util
+import logging
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -12,6 +15,8 @@ if TYPE_CHECKING:
     from .local_config import LocalModelConfig
 
 __all__ = ["BACKENDS", "DEFAULT_ADAPTER_CHOICE", "ENGINES", "default_engine", "local_config", "make_backend"]
+
+log = logging.getLogger(__name__)
 
 #: The backend names: the local model in process, or an OpenAI-compatible server.
 BACKENDS = ("local", "openai")
@@ -74,14 +79,32 @@ def _local(model: str | Path | None, adapter: str | Path | None, options: dict[s
 
 
 def default_engine() -> str:
-    """``$TXROBOT_LLM_ENGINE``, else transformers.
+    """``$TXROBOT_LLM_ENGINE``, else llamacpp where ``llama_cpp`` is installed, else transformers.
 
-    llama.cpp is faster (docs/benchmarks.md) but not yet the default: a ``txrobot up`` stopped while
-    it computes the system prompt's state on a cold cache waits for that computation (up to ~15 s),
-    so it is chosen by name (``--llm-engine llamacpp`` or ``TXROBOT_LLM_ENGINE=llamacpp``) until
-    that shutdown path is fixed.
+    llama.cpp is several times faster on a CPU (docs/benchmarks.md); it is not a plain dependency
+    (``scripts/install-llamacpp.sh`` builds it with this CPU's flags), so a machine without it falls
+    back to transformers and logs why, once.
     """
-    return os.environ.get("TXROBOT_LLM_ENGINE", "").strip() or "transformers"
+    chosen = os.environ.get("TXROBOT_LLM_ENGINE", "").strip()
+    if chosen:
+        return chosen
+    if _llama_cpp_installed():
+        return "llamacpp"
+    _log_fallback()
+    return "transformers"
+
+
+def _llama_cpp_installed() -> bool:
+    # find_spec only locates the package: importing the binding loads the C library (~0.1 s)
+    return importlib.util.find_spec("llama_cpp") is not None
+
+
+@functools.cache
+def _log_fallback() -> None:
+    log.warning(
+        "llama-cpp-python is not installed, so the local model runs on transformers (slower; "
+        "bash scripts/install-llamacpp.sh installs it, TXROBOT_LLM_ENGINE=transformers silences this)"
+    )
 
 
 def local_config(

@@ -14,20 +14,23 @@ The same prompts, guide and sampling as the transformers engine
   ``llama_decode`` per step, each in its own sequence;
 * with a schema, llguidance masks the logits with the compact-whitespace
   regex the transformers engine gives xgrammar; greedy is the argmax, a
-  temperature samples the softmax with a seeded generator.
+  temperature samples the softmax with a seeded generator;
+* :meth:`~LlamaCppBackend.aclose` stops a running warm-up or generation within
+  one graph node (llama.cpp's abort callback) instead of waiting for it.
 
 Importing this module loads neither torch nor transformers.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import os
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +49,9 @@ __all__ = ["LlamaCppBackend", "cache_dir_for"]
 _STATE_VERSION = 1
 #: Tokens of a prompt evaluated per llama_decode call (so the thread tuner can time chunks).
 _PROMPT_CHUNK = 256
+#: Seconds aclose waits for a running call to stop (an aborted decode ends within milliseconds;
+#: only an adapter merge, on a cold cache, runs on to its end).
+_CLOSE_WAIT = 2.0
 
 
 class LlamaCppBackend(ThreadedBackend):
@@ -60,6 +66,7 @@ class LlamaCppBackend(ThreadedBackend):
         self._model_key = ""
         self._prefix_ids: list[int] | None = None
         self._lock = threading.Lock()
+        self._stop = threading.Event()
         self._rng = np.random.default_rng(self.config.seed)
         self.model_path: Path | None = None
         """The GGUF file llama.cpp runs (the merged one when an adapter is set)."""
@@ -82,7 +89,12 @@ class LlamaCppBackend(ThreadedBackend):
 
     async def load(self) -> None:
         """Load the model now, in a worker thread."""
-        await offload(self._ensure_loaded)
+
+        def load() -> None:
+            with self._locked():
+                self._ensure_loaded()
+
+        await offload(load)
 
     async def warm(self, messages: Sequence[Message], schema: dict[str, Any] | None = None) -> None:
         """Load, compute (or restore) the prefix of ``messages`` and compile the guide for ``schema``."""
@@ -90,7 +102,7 @@ class LlamaCppBackend(ThreadedBackend):
 
     def prepare(self, messages: Sequence[Message], schema: dict[str, Any] | None = None) -> None:
         """Blocking :meth:`warm`."""
-        with self._lock:
+        with self._locked():
             self._ensure_loaded()
             prefix, _ = self._split(messages)
             self._ensure_prefix(prefix)
@@ -111,7 +123,7 @@ class LlamaCppBackend(ThreadedBackend):
             raise ValueError(f"max_tokens must be at least 1, got {max_tokens}")
         if not requests:
             return []
-        with self._lock:
+        with self._locked():
             self._ensure_loaded()
             self.last_run = RunStats()
             try:
@@ -124,6 +136,23 @@ class LlamaCppBackend(ThreadedBackend):
         self._ensure_loaded()
         prefix, rest = self._split(messages)
         return self._encode(prefix), self._encode(rest)
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        """The one call at a time; a call that :meth:`aclose` stopped releases the model as it ends."""
+        with self._lock:
+            try:
+                yield
+            finally:
+                if self._stop.is_set():
+                    self._release()
+
+    def _release(self) -> None:
+        if self._engine is not None:
+            self._engine.close()
+            self._engine = None
+            self._prefix_ids = None
+        self._stop.clear()
 
     # generation
 
@@ -346,6 +375,8 @@ class LlamaCppBackend(ThreadedBackend):
         path = self._model_file()
         started = time.perf_counter()
         threads = config.threads or min(4, os.cpu_count() or 1)
+        if self._stop.is_set():  # closed while the adapter merged
+            raise BackendError("loading stopped: the backend is closing", kind="stopped")
         try:
             engine = LlamaEngine(
                 path,
@@ -354,6 +385,7 @@ class LlamaCppBackend(ThreadedBackend):
                 threads=threads,
                 flash_attn=config.flash_attn,
                 kv_type=config.kv_type,
+                should_stop=self._stop.is_set,
             )
         except ValueError as exc:
             raise BackendError(str(exc), kind="load") from exc
@@ -366,7 +398,8 @@ class LlamaCppBackend(ThreadedBackend):
         self._eos = sorted({engine.eos, *([im_end] if im_end is not None else [])})
         self._renderer = TemplateRenderer(engine.chat_template())
         self._guides = LlamaGuides(engine.vocab, engine.n_vocab, self._eos)
-        self._model_key = f"{_file_key(path)}|kv-{config.kv_type}|fa-{config.flash_attn}"
+        merged = config.adapter is not None
+        self._model_key = f"{_file_key(path, merged)}|kv-{config.kv_type}|fa-{config.flash_attn}"
         self.model_path = path
         self._engine = engine
 
@@ -398,11 +431,22 @@ class LlamaCppBackend(ThreadedBackend):
         return merged
 
     async def aclose(self) -> None:
-        with self._lock:
-            if self._engine is not None:
-                self._engine.close()
-                self._engine = None
-                self._prefix_ids = None
+        """Stop a running call and free the model (a later call loads it again).
+
+        The running call ends with a BackendError (kind ``stopped``) within one graph node; if it
+        does not let go of the model within ``_CLOSE_WAIT`` seconds (an adapter merge), this
+        returns anyway and that call frees the model when it ends.
+        """
+        self._stop.set()
+        deadline = time.monotonic() + _CLOSE_WAIT
+        while not self._lock.acquire(blocking=False):  # polled: the event loop must not block
+            if time.monotonic() > deadline:
+                return
+            await asyncio.sleep(0.01)
+        try:
+            self._release()
+        finally:
+            self._lock.release()
 
 
 def cache_dir_for(config: LocalModelConfig) -> Path:
@@ -418,8 +462,13 @@ def cache_dir_for(config: LocalModelConfig) -> Path:
     return Path(os.environ.get("TXROBOT_STATE_DIR") or ".state") / "llm-cache"
 
 
-def _file_key(path: Path) -> str:
+def _file_key(path: Path, content_addressed: bool = False) -> str:
+    """What identifies the model file's contents: a merged file's name carries the hash of what it
+    was made from, and its modification time changes on every use (the merge cache's LRU), so it
+    must not be in the key (it was: every start computed the prefix again)."""
     stat = path.stat()
+    if content_addressed:
+        return f"{path.name}|{stat.st_size}"
     return f"{path.resolve()}|{stat.st_size}|{stat.st_mtime_ns}"
 
 

@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Query, Request, Response
+from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from txrobot.llm import PROMPTS, ChoiceSettings
+from txrobot.llm.backends import Readiness, readiness_of
 from txrobot.services.exceptions import InvalidArgument, Unavailable
 from txrobot.services.llm import Execution, LLMService, RequestRecord, RequestState
 
 from ._deps import plane_of, rate_key
-from ._errors import ERROR_RESPONSES
+from ._errors import ERROR_RESPONSES, error_response
 
 __all__ = ["ChooseRequest", "LLMStatus", "UserRequest", "router"]
 
 router = APIRouter(tags=["language"], responses=ERROR_RESPONSES)
+
+#: Seconds a client is asked to wait while the model warms (~2 s from llama.cpp's cache on disk).
+RETRY_AFTER_WARMING = 2
 
 
 class UserRequest(BaseModel):
@@ -53,6 +58,13 @@ class LLMStatus(BaseModel):
         None, description="OpenAI-compatible servers: whether the server constrains answers to the schema."
     )
     note: str | None = Field(None, description="Why answers are unconstrained, or when the dialect is known.")
+    state: Readiness = Field(
+        Readiness.READY,
+        description="cold: loads on the first request; warming: loading now, POST /llm/requests answers "
+        "503 with Retry-After; ready; failed: the warm-up failed (warm_error says why).",
+    )
+    warm_seconds: float | None = Field(None, description="How long the warm-up took (or has taken so far).")
+    warm_error: str | None = Field(None, description="Why the warm-up failed.")
 
 
 def llm_of(request: Request) -> LLMService:
@@ -74,9 +86,14 @@ async def submit_request(
     response: Response,
     body: UserRequest,
     wait: bool = Query(True, description="Answer once the choices are ready (else 202 at once)."),
-) -> RequestRecord:
-    """Translate a request into choices (each step is also an ``llm.*`` event on /ws)."""
+) -> RequestRecord | JSONResponse:
+    """Translate a request into choices (each step is also an ``llm.*`` event on /ws).
+
+    While the model warms up (``GET /llm`` says ``warming``) this answers 503 with ``Retry-After``.
+    """
     service = llm_of(request)
+    if readiness_of(service.backend).state is Readiness.WARMING:
+        return _warming()
     limit = getattr(request.app.state, "llm_rate", None)
     if limit is not None:
         limit.take(rate_key(request))
@@ -117,6 +134,7 @@ async def status(request: Request) -> LLMStatus:
     service = llm_of(request)
     settings = service.config.choices
     structured = getattr(service.backend, "structured_output", None) or {}
+    warm = readiness_of(service.backend)
     return LLMStatus(
         backend=type(service.backend).__name__,
         loaded=getattr(service.backend, "loaded", None),
@@ -130,7 +148,19 @@ async def status(request: Request) -> LLMStatus:
         dialect=structured.get("dialect"),
         constrained=structured.get("constrained"),
         note=structured.get("note"),
+        state=warm.state,
+        warm_seconds=None if warm.seconds is None else round(warm.seconds, 3),
+        warm_error=warm.error,
     )
+
+
+def _warming() -> JSONResponse:
+    """503 while the model warms: a request now would wait behind the warm-up (seconds, cold: minutes)."""
+    response = error_response(
+        503, "Warming", f"the language model is warming up; try again in {RETRY_AFTER_WARMING} s"
+    )
+    response.headers["Retry-After"] = str(RETRY_AFTER_WARMING)
+    return response
 
 
 def _settings(service: LLMService, body: UserRequest) -> ChoiceSettings:

@@ -12,6 +12,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from txrobot import __version__
+from txrobot.llm.backends import readiness_of
 from txrobot.webui import WEBUI_DIR
 
 from . import (
@@ -80,11 +81,12 @@ def create_app(plane: ControlPlane, token: str | TokenStore, config: GatewayConf
 
     @app.get("/health", response_model=Health, tags=["health"])
     async def health(request: Request) -> Health:
-        """Liveness; open without a token."""
+        """Liveness (``status`` is ``ok`` while it serves) and the language model's readiness; open."""
         plane = plane_of(request)
         robots = await plane.resources.robots()
         port = plane.bridge.port if plane.bridge is not None else 0
-        return Health(status="ok", version=__version__, robots=len(robots), robot_port=port)
+        llm = readiness_of(plane.llm.backend).state.value if plane.llm is not None else None
+        return Health(status="ok", version=__version__, robots=len(robots), robot_port=port, llm=llm)
 
     return app
 

@@ -148,3 +148,6 @@ class Health(BaseModel):
     version: str
     robots: int
     robot_port: int
+    llm: str | None = Field(
+        None, description="The language model's readiness (cold, warming, ready, failed); null: none."
+    )
