@@ -64,7 +64,8 @@ Beats = list[tuple[str, int]]
 
 
 def _server_process(kind: str, conn: Connection) -> None:
-    asyncio.run(_serve_txrobot(conn) if kind == "txrobot" else _serve_bare(conn))
+    # "bare": thriftpy2's own processor for every call; "bare-short": the project's short path too
+    asyncio.run(_serve_txrobot(conn) if kind == "txrobot" else _serve_bare(conn, kind == "bare-short"))
 
 
 async def _serve_txrobot(conn: Connection) -> None:
@@ -180,13 +181,13 @@ async def _bare_websocket(websocket: WebSocket, queues: set[asyncio.Queue[dict[s
         queues.discard(queue)
 
 
-async def _serve_bare(conn: Connection) -> None:
+async def _serve_bare(conn: Connection, text_calls: bool = False) -> None:
     import uvicorn
 
     from txrobot.shared._thrift import ThriftServer
 
     beats: Beats = []
-    thrift = ThriftServer(_t.RobotGateway, _BareRobotGateway(beats), HOST, 0)
+    thrift = ThriftServer(_t.RobotGateway, _BareRobotGateway(beats), HOST, 0, text_calls=text_calls)
     thrift_port = await thrift.start()
     server = uvicorn.Server(uvicorn.Config(_bare_app(), host=HOST, port=0, **UVICORN_OPTIONS))
     server.install_signal_handlers = lambda: None  # type: ignore[method-assign]

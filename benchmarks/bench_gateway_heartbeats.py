@@ -44,6 +44,11 @@ unmeasured warm step (its robots went offline while the other server beat,
 and the first beats bring them back online), and its server CPU per
 processed beat (µs) is recorded. Medians over the rounds and their ratio
 (bare / txrobot: the capacity ratio this cost alone predicts) are printed.
+The bare server is thriftpy2's own processor (``ThriftServer(...,
+text_calls=False)``); the txrobot server answers one-string calls such as
+``heartbeat`` on the project's short path (``shared/_thrift.py``), so the cost
+rounds add a third server, ``bare-short``: the bare handler on that short
+path, the like-for-like baseline of the handler's and the process's own cost.
 """
 
 from __future__ import annotations
@@ -293,10 +298,17 @@ def _print_capacity(summary: list[list[Cell]], best: dict[str, StepResult | None
 
 
 async def cost_rounds(args: argparse.Namespace, tx: ServerProcess, bare: ServerProcess) -> None:
-    """Server CPU µs per beat at ``--cost-step``, servers alternating, medians over ``--cost-rounds``."""
+    """Server CPU µs per beat at ``--cost-step``, servers alternating, medians over ``--cost-rounds``.
+
+    A third server, ``bare-short`` (the bare handler on the project's short path for one-string
+    calls), runs in the same rounds: against it the ratio is the handler's and the process's cost
+    alone, with the same transport on both sides.
+    """
     robots, hz = args.cost_step
     rng = random.Random(args.seed)
-    fleets = {server.kind: Fleet(server, args.register_concurrency) for server in (bare, tx)}
+    short = ServerProcess("bare-short")
+    servers = (bare, short, tx)
+    fleets = {server.kind: Fleet(server, args.register_concurrency) for server in servers}
     costs: dict[str, list[float]] = {kind: [] for kind in fleets}
     rows: list[list[Cell]] = []
     try:
@@ -312,12 +324,14 @@ async def cost_rounds(args: argparse.Namespace, tx: ServerProcess, bare: ServerP
     finally:
         for fleet in fleets.values():
             await fleet.close()
-    medians = {kind: nanmedian(values) for kind, values in costs.items()}
+        short.stop()
+    m = {kind: nanmedian(values) for kind, values in costs.items()}
     title = (
         f"Cost per beat at {robots} robots x {hz:.3g} Hz ({args.cost_rounds} rounds, servers alternating; "
         f"{args.beat_seconds:g} s measured after a {args.cost_warmup:g} s warm step): median server CPU "
-        f"per beat txrobot {medians['txrobot']:.1f} µs, bare {medians['bare']:.1f} µs, "
-        f"bare/txrobot = {medians['bare'] / medians['txrobot']:.2f}{TIMES}"
+        f"per beat txrobot {m['txrobot']:.1f} µs, bare thriftpy2 {m['bare']:.1f} µs, bare on the short "
+        f"path {m['bare-short']:.1f} µs; bare/txrobot = {m['bare'] / m['txrobot']:.2f}{TIMES}, "
+        f"bare-short/txrobot = {m['bare-short'] / m['txrobot']:.2f}{TIMES}"
     )
     print_table(
         ["round", "server", "beats/s", "srv CPU %", "CPU µs/beat", "lag p99 ms"],

@@ -6,6 +6,14 @@ a ``robot`` slot a handler may bind), readable in handler methods with
 :func:`current_connection`: each connection is served by its own asyncio
 task, and a :class:`contextvars.ContextVar` set in that task is what the
 handler sees.
+
+Calls whose arguments are one string (``heartbeat(robot)``) take a short
+path when a whole call of the expected shape is already buffered: the bytes
+are matched in one step, the string decoded as thriftpy2 decodes it (text,
+or ``bytes`` where it is not UTF-8), the handler called, and a void answer
+written as the bytes thriftpy2 would write. Anything else (another shape, a
+partial message, a malformed one) goes through thriftpy2's processor,
+reading the same buffer, so every check applies as before.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from thriftpy2.contrib.aio.server import TAsyncServer
 from thriftpy2.contrib.aio.socket import TAsyncServerSocket, TAsyncSocket
 from thriftpy2.contrib.aio.transport.buffered import TAsyncBufferedTransportFactory
 from thriftpy2.protocol.exc import TProtocolException
-from thriftpy2.thrift import TApplicationException, TType
+from thriftpy2.thrift import TApplicationException, TMessageType, TType
 from thriftpy2.transport import TTransportException
 
 __all__ = [
@@ -101,6 +109,96 @@ class Connection:
     """The robot this connection authenticated as (set by the handler; ``None``: not yet)."""
 
 
+class _Buffered:
+    """The read side of a connection: a buffer the short path can look into, a transport for thriftpy2."""
+
+    def __init__(self, stream: asyncio.StreamReader) -> None:
+        self.buffer = bytearray()
+        self._stream = stream
+
+    async def more(self) -> bool:
+        """Whether a message follows: buffered bytes, or new ones (``False`` at the end of the stream)."""
+        if self.buffer:
+            return True
+        chunk = await self._stream.read(_CHUNK)
+        self.buffer += chunk
+        return bool(chunk)
+
+    async def read(self, size: int) -> bytes:
+        """Exactly ``size`` bytes (``b""`` for ``size <= 0``, as thriftpy2's transports answer)."""
+        buffer = self.buffer
+        while len(buffer) < size:
+            chunk = await self._stream.read(max(_CHUNK, size - len(buffer)))
+            if not chunk:
+                raise TTransportException(TTransportException.END_OF_FILE, "the peer closed the connection")
+            buffer += chunk
+        if size <= 0:
+            return b""
+        data = bytes(buffer[:size])
+        del buffer[:size]
+        return data
+
+
+_CHUNK = 64 << 10
+_CALL = struct.Struct("!Ii")  # strict binary protocol: version | CALL, name length
+_ARG = struct.Struct("!ibhi")  # seqid, field type, field id, string length
+_SEQID = struct.Struct("!i")
+_STRICT_CALL = 0x80010000 | TMessageType.CALL
+_STOP = 0
+
+
+@dataclass(frozen=True)
+class _TextCall:
+    """A method whose arguments are one string (field 1), answered on the short path."""
+
+    api: str
+    result: type
+    errors: tuple[str, ...]
+    """The result struct's fields (its declared exceptions): all unset on a plain answer."""
+    reply: bytes | None
+    """The answer's bytes up to the seqid for a void method (its STOP follows); ``None``: not void."""
+
+    @classmethod
+    def of(cls, service: Any) -> dict[bytes, _TextCall]:
+        calls = {}
+        for api in service.thrift_services:
+            spec = getattr(service, f"{api}_args").thrift_spec
+            if list(spec) != [1] or len(spec[1]) != 3 or spec[1][0] != TType.STRING:
+                continue
+            result = getattr(service, f"{api}_result")
+            name = api.encode()
+            void = 0 not in result.thrift_spec
+            head = struct.pack("!Ii", 0x80010000 | TMessageType.REPLY, len(name)) + name
+            fields = tuple(f[1] for f in result.thrift_spec.values())
+            if not result.oneway:  # a oneway method's call is left to thriftpy2 (it answers nothing)
+                calls[name] = cls(api, result, fields, head if void else None)
+        return calls
+
+
+def _text_call(calls: dict[bytes, _TextCall], buffer: bytearray) -> tuple[_TextCall, int, str | bytes] | None:
+    """The buffered call at the front of ``buffer`` (consumed) if it is a whole call of ``calls``."""
+    if len(buffer) < 8:
+        return None
+    version, size = _CALL.unpack_from(buffer)
+    if version != _STRICT_CALL or not 0 < size <= 64:
+        return None
+    call = calls.get(bytes(buffer[8 : 8 + size]))
+    at = 8 + size
+    if call is None or len(buffer) < at + _ARG.size + 1:
+        return None
+    seqid, ftype, fid, length = _ARG.unpack_from(buffer, at)
+    begin = at + _ARG.size
+    end = begin + length
+    if ftype != TType.STRING or fid != 1 or length < 0 or len(buffer) <= end or buffer[end] != _STOP:
+        return None
+    raw = bytes(buffer[begin:end])
+    del buffer[: end + 1]
+    try:
+        return call, seqid, raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return call, seqid, raw  # what thriftpy2 hands the handler: the check is the handler's
+
+
 _CONNECTION: contextvars.ContextVar[Connection | None] = contextvars.ContextVar("connection", default=None)
 
 
@@ -132,14 +230,27 @@ def client_tls_context(cafile: str | Path | None = None) -> ssl.SSLContext:
 
 
 class ThriftServer:
-    """A thriftpy2 asyncio server bound to ``host:port`` (0 picks a free port), TLS with ``tls``."""
+    """A thriftpy2 asyncio server bound to ``host:port`` (0 picks a free port), TLS with ``tls``.
+
+    ``text_calls=False`` sends every call through thriftpy2's processor (no
+    short path: a plain thriftpy2 server, the benchmarks' baseline).
+    """
 
     def __init__(
-        self, service: Any, handler: Any, host: str, port: int, *, tls: ssl.SSLContext | None = None
+        self,
+        service: Any,
+        handler: Any,
+        host: str,
+        port: int,
+        *,
+        tls: ssl.SSLContext | None = None,
+        text_calls: bool = True,
     ) -> None:
         # client_timeout=None: thriftpy2 would otherwise cut persistent connections after 3 s.
         self._socket = TAsyncServerSocket(host=host, port=port, client_timeout=None, ssl_context=tls)
         self._server = TAsyncServer(TAsyncProcessor(service, handler), self._socket)
+        self._handler = handler
+        self._text_calls = _TextCall.of(service) if text_calls else {}
         self.host = host
         self.port = port
         self._connections: dict[asyncio.Task[Any], Any] = {}
@@ -165,12 +276,17 @@ class ThriftServer:
 
     async def _serve(self, client: Any, connection: Connection) -> None:
         """Answer calls until the peer closes; a malformed message closes the connection, quietly."""
-        server = self._server
-        iprot = server.iprot_factory.get_protocol(server.itrans_factory.get_transport(client))
+        server, calls = self._server, self._text_calls
+        reader = _Buffered(client.reader)
+        iprot = server.iprot_factory.get_protocol(reader)
         oprot = server.oprot_factory.get_protocol(server.otrans_factory.get_transport(client))
         try:
-            while not client.reader.at_eof():
-                await server.processor.process(iprot, oprot)
+            while await reader.more():
+                call = _text_call(calls, reader.buffer) if calls else None
+                if call is None:
+                    await server.processor.process(iprot, oprot)
+                else:
+                    await self._answer(*call, client.writer, oprot)
         except (TTransportException, ConnectionError):
             pass
         except MALFORMED as exc:
@@ -179,6 +295,22 @@ class ThriftServer:
             log.exception("closing the connection from %s", connection.peer)
         finally:
             client.close()
+
+    async def _answer(
+        self, call: _TextCall, seqid: int, value: str | bytes, writer: asyncio.StreamWriter, oprot: Any
+    ) -> None:
+        """What thriftpy2's processor does for the call, with the plain void answer written directly."""
+        processor, result = self._server.processor, call.result()
+        try:
+            result.success = await getattr(self._handler, call.api)(value)
+        except Exception as exc:
+            if not processor.handle_exception(exc, result):
+                raise
+        if call.reply is not None and all(getattr(result, name) is None for name in call.errors):
+            writer.write(call.reply + _SEQID.pack(seqid) + b"\x00")
+            await writer.drain()
+        else:
+            await processor.send_result(oprot, call.api, result, seqid)
 
     async def stop(self) -> None:
         """Stop accepting and close (idempotent)."""

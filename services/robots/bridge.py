@@ -70,15 +70,20 @@ def _refusing(method: Callable[..., Awaitable[Any]]) -> Callable[..., Awaitable[
     async def wrapper(self: RobotBridge, *args: Any) -> Any:
         try:
             return await method(self, *args)
-        except ServiceError as exc:
-            raise _t.ProtocolError(kind=type(exc).__name__, message=str(exc)) from exc
-        except (ValueError, TypeError, InvalidTopic) as exc:
-            raise _t.ProtocolError(kind="InvalidArgument", message=str(exc)) from exc
-        except Exception as exc:  # a bug must not cut the node's connection
-            log.exception("RobotGateway.%s failed", method.__name__)
-            raise _t.ProtocolError(kind="InternalError", message=f"{type(exc).__name__}") from exc
+        except Exception as exc:
+            raise _refusal(method.__name__, exc) from exc
 
     return wrapper
+
+
+def _refusal(method: str, exc: Exception) -> _t.ProtocolError:
+    """The ProtocolError that answers ``exc`` raised by ``RobotGateway.<method>``."""
+    if isinstance(exc, ServiceError):
+        return _t.ProtocolError(kind=type(exc).__name__, message=str(exc))
+    if isinstance(exc, ValueError | TypeError | InvalidTopic):
+        return _t.ProtocolError(kind="InvalidArgument", message=str(exc))
+    log.exception("RobotGateway.%s failed", method, exc_info=exc)  # a bug must not cut the connection
+    return _t.ProtocolError(kind="InternalError", message=f"{type(exc).__name__}")
 
 
 class _Session:
@@ -263,14 +268,17 @@ class RobotBridge:
     async def authenticate(self, robot: Any, secret: Any) -> None:
         self._bind(self._check_secret(robot, secret))
 
-    @_refusing
     async def heartbeat(self, robot: Any) -> None:
         # The hot call: a beat naming the robot its connection is bound to (a name checked as text
         # when it was bound) costs one context-variable read and one compare; the others go the
-        # checked way, which refuses them or binds the robot in development mode.
-        if robot.__class__ is not str or robot != current_connection().robot:
-            robot = self._caller(robot)
-        await self.resources.heartbeat(robot)
+        # checked way, which refuses them or binds the robot in development mode. The refusal is
+        # _refusing's, inline: one coroutine per beat instead of two.
+        try:
+            if robot.__class__ is not str or robot != current_connection().robot:
+                robot = self._caller(robot)
+            await self.resources.heartbeat(robot)
+        except Exception as exc:
+            raise _refusal("heartbeat", exc) from exc
 
     @_refusing
     async def unregisterRobot(self, robot: Any) -> None:
