@@ -15,7 +15,9 @@ Three parts:
   stores; the ratio is store/memory, the median of per-round ratios (goal: at least 0.7).
 * **restart**: ``--transactions`` transactions and ``--triggers`` triggers registered through the
   services into a SQLite file and a PostgreSQL database, the plane stopped; then the time from
-  ``ControlPlane(store=...)`` to the first ``GET /health`` 200 of a fresh gateway (goal: under 2 s).
+  ``ControlPlane(store=...)`` to the first ``GET /health`` 200 of a fresh gateway (goal: under 2 s), with
+  the part spent in ``ControlPlane.start()`` (the services' restore) and the time the cyclic garbage
+  collector ran meanwhile (``gc.callbacks``).
 * **replay**: on that restarted state, a websocket client on ``/ws?after=0&topics=**`` receives
   every logged event; events per second until the last id logged before it connected (the client
   runs in the same process and event loop as the gateway: its own cost is included).
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import multiprocessing
 import tempfile
@@ -158,30 +161,59 @@ async def _fill(url: str, transactions: int, triggers: int) -> None:
             await asyncio.sleep(0.05)
 
 
-async def _restart_once(url: str, replay: bool) -> tuple[float, int, float]:
-    """Seconds to the first /health 200; events replayed and their rate (0 when not asked)."""
+class _GcClock:
+    """Seconds the cyclic garbage collector ran while it is installed (``gc.callbacks``)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._began = 0.0
+
+    def __enter__(self) -> _GcClock:
+        gc.callbacks.append(self._tick)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        gc.callbacks.remove(self._tick)
+
+    def _tick(self, phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            self._began = time.perf_counter()
+        else:
+            self.seconds += time.perf_counter() - self._began
+
+
+async def _restart_once(url: str, replay: bool) -> tuple[float, int, float, float, float]:
+    """Seconds to the first /health 200; events replayed and their rate (0 when not asked); seconds in
+    ``ControlPlane.start()``; seconds the garbage collector ran until serving."""
     from txrobot.services.gateway.config import GatewayConfig
     from txrobot.services.gateway.server import Gateway
     from txrobot.shared.store import make_store
     from txrobot.system import ControlPlane
 
     with tempfile.TemporaryDirectory() as state_dir:
-        started = time.perf_counter()
-        plane = ControlPlane(store=make_store(url))
-        await plane.start()
-        config = GatewayConfig(host=HOST, port=0, robot_port=0, token=TOKEN, state_dir=Path(state_dir))
-        gateway = Gateway(plane, config)
-        await gateway.start()
+        with _GcClock() as collector:
+            started = time.perf_counter()
+            plane = ControlPlane(store=make_store(url))
+            await plane.start()
+            restored = time.perf_counter() - started
+            config = GatewayConfig(host=HOST, port=0, robot_port=0, token=TOKEN, state_dir=Path(state_dir))
+            gateway = Gateway(plane, config)
+            await gateway.start()
+            try:
+                async with httpx.AsyncClient(base_url=gateway.url) as http:
+                    while (await http.get("/health")).status_code != 200:
+                        await asyncio.sleep(0.001)
+                serving = time.perf_counter() - started
+            except BaseException:
+                await gateway.stop()
+                await plane.stop()
+                raise
         try:
-            async with httpx.AsyncClient(base_url=gateway.url) as http:
-                while (await http.get("/health")).status_code != 200:
-                    await asyncio.sleep(0.001)
-            serving = time.perf_counter() - started
             count, rate = await _replay(gateway, plane.events.last_id) if replay else (0, 0.0)
         finally:
             await gateway.stop()
             await plane.stop()
-    return serving, count, rate
+    return serving, count, rate, restored, collector.seconds
 
 
 async def _replay(gateway: Any, through: int) -> tuple[int, float]:
@@ -212,17 +244,28 @@ async def restart_part(args: argparse.Namespace, urls: list[tuple[str, str]]) ->
                 filled,
                 nanmedian([t[0] for t in taken]),
                 min(t[0] for t in taken),
+                nanmedian([t[3] for t in taken]),
+                nanmedian([t[4] for t in taken]),
                 taken[-1][1],
                 nanmedian([t[2] for t in taken]),
             ]
         )
     print_table(
-        ["store", "fill s", "to /health s", "min s", "events replayed", "replay events/s"],
+        [
+            "store",
+            "fill s",
+            "to /health s",
+            "min s",
+            "start() s",
+            "gc s",
+            "events replayed",
+            "replay events/s",
+        ],
         rows,
         title=f"restart: {args.transactions:,} transactions and {args.triggers:,} triggers stored, "
         f"ControlPlane(store) to the first GET /health 200, {args.rounds} rounds, medians (goal: < 2 s); "
         "replay: /ws?after=0&topics=** to the last logged id",
-        formats=[None, ".1f", ".3f", ".3f", ",", ",.0f"],
+        formats=[None, ".1f", ".3f", ".3f", ".3f", ".3f", ",", ",.0f"],
     )
 
 

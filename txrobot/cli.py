@@ -11,6 +11,7 @@ import sys
 from collections.abc import Sequence
 
 from txrobot import __version__
+from txrobot._backup_cli import BACKUP_COMMANDS, add_backup_commands, run_backup_command
 from txrobot._client_cli import COMMANDS as CLIENT_COMMANDS
 from txrobot._client_cli import add_client_commands, run_client_command
 from txrobot._eval_cli import add_eval_command, run_eval_command
@@ -105,6 +106,7 @@ def _parser() -> argparse.ArgumentParser:
     add_eval_command(commands)
     add_train_commands(commands)
     add_integrate_command(commands)
+    add_backup_commands(commands)
     return parser
 
 
@@ -140,6 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_train_command(args)
     if args.command in INTEGRATE_COMMANDS:
         return run_integrate_command(args)
+    if args.command in BACKUP_COMMANDS:
+        return run_backup_command(args)
     if args.command == "demo":
         from txrobot._demo import run_figure_3_6
 

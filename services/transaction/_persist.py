@@ -12,11 +12,22 @@ from __future__ import annotations
 
 from typing import Any
 
+from pydantic import ValidationError
+
 from txrobot.shared.models import TaskResult, TaskStatus, Transaction
+from txrobot.shared.store import FREEZE_FROM, StoreError, paused_gc
 
 from ._record import Record
 
-__all__ = ["COLLECTION", "RESTART_REASON", "apply_results", "doc_of", "orphan_runs", "parse_doc"]
+__all__ = [
+    "COLLECTION",
+    "RESTART_REASON",
+    "apply_results",
+    "doc_of",
+    "orphan_runs",
+    "parse_doc",
+    "parse_docs",
+]
 
 COLLECTION = "transactions"
 RESTART_REASON = "gateway restarted"
@@ -36,6 +47,30 @@ def doc_of(record: Record) -> dict[str, Any]:
 def parse_doc(doc: dict[str, Any]) -> tuple[Transaction, int, list[str]]:
     """The transaction, its queue order and its robots from a stored document."""
     return Transaction.model_validate(doc["tx"]), int(doc["order"]), list(doc.get("robots", []))
+
+
+def parse_docs(docs: dict[str, dict[str, Any]]) -> list[tuple[Transaction, int, list[str]]]:
+    """Every stored transaction (:func:`parse_doc`), in queue order; a document that is not one is a
+    :class:`StoreError` naming it (the store holds another program's data, or was edited by hand).
+
+    Each document is validated in full: the store holds this service's own output, but a restart
+    must not bring back a transaction the service could not have made. The collector is paused
+    meanwhile, and what a large restore built is frozen (:func:`~txrobot.shared.store.paused_gc`):
+    most of the restart's time went to the collector.
+    """
+    parsed = []
+    with paused_gc(keep=len(docs) >= FREEZE_FROM):
+        for key, doc in docs.items():
+            try:
+                parsed.append(parse_doc(doc))
+            except (ValidationError, KeyError, TypeError, ValueError) as exc:
+                raise StoreError(
+                    f"the stored transaction {key!r} cannot be read back: {exc}",
+                    collection=COLLECTION,
+                    key=key,
+                ) from exc
+    parsed.sort(key=lambda entry: entry[1])
+    return parsed
 
 
 def apply_results(tx: Transaction, results: dict[str, dict[str, Any]]) -> bool:

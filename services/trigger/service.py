@@ -34,7 +34,7 @@ from txrobot.services.transaction import TransactionInput, TransactionService
 from txrobot.shared.bus import Bus, InvalidTopic, SubscriptionClosed, matches, validate_pattern
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.models import Event, Transaction, TransactionState, Trigger, TriggerMode
-from txrobot.shared.store import Store
+from txrobot.shared.store import FREEZE_FROM, Store, paused_gc
 
 from ._template import check_filter, check_references, matches_filter, substitute
 
@@ -290,15 +290,17 @@ class TriggerService:
             return
         self._restored = True
         self._ids = itertools.count(await self._durable.counter() + 1)
-        for key, doc in (await self._durable.load()).items():
-            try:
-                trigger = self.check(doc).value.model_copy(deep=True)
-                trigger.fired = int(doc.get("fired", 0))
-            except (ServiceError, ValueError) as exc:  # e.g. a location the map no longer has
-                log.warning("stored trigger %s is no longer valid and was not restored: %s", key, exc)
-                continue
-            self._triggers[trigger.id] = trigger
-            self._templates[trigger.id] = self.template_of(Checked(trigger, self))
+        docs = await self._durable.load()
+        with paused_gc(keep=len(docs) >= FREEZE_FROM):  # the collector cost most of a large restore
+            for key, doc in docs.items():
+                try:
+                    trigger = self.check(doc).value  # a fresh model of its own: no copy needed
+                    trigger.fired = int(doc.get("fired", 0))
+                except (ServiceError, ValueError) as exc:  # e.g. a location the map no longer has
+                    log.warning("stored trigger %s is no longer valid and was not restored: %s", key, exc)
+                    continue
+                self._triggers[trigger.id] = trigger
+                self._templates[trigger.id] = self.template_of(Checked(trigger, self))
 
     async def _read(self, events) -> None:
         with contextlib.suppress(SubscriptionClosed):

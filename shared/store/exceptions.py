@@ -6,14 +6,24 @@ Hierarchy::
     ├── StoreUnavailable        the database cannot be reached or a commit failed
     ├── SchemaTooNew            the store was written by a newer txrobot: refuse to start
     ├── UnknownStore            a store URL of no known kind
-    └── EventsExpired           events asked for are older than the log's retention
+    ├── EventsExpired           events asked for are older than the log's retention
+    ├── BackupFailed            a backup or a restore could not be made (nothing was replaced)
+    └── StoreInUse              a restore was refused: a process has the store open
 """
 
 from __future__ import annotations
 
 from txrobot.shared.exceptions import TxrobotError
 
-__all__ = ["EventsExpired", "SchemaTooNew", "StoreError", "StoreUnavailable", "UnknownStore"]
+__all__ = [
+    "BackupFailed",
+    "EventsExpired",
+    "SchemaTooNew",
+    "StoreError",
+    "StoreInUse",
+    "StoreUnavailable",
+    "UnknownStore",
+]
 
 
 class StoreError(TxrobotError):
@@ -34,3 +44,12 @@ class UnknownStore(StoreError, ValueError):
 
 class EventsExpired(StoreError):
     """Events after the requested id were dropped by retention."""
+
+
+class BackupFailed(StoreError):
+    """A backup or a restore could not be made (a missing tool, a file that is no txrobot store);
+    nothing was replaced."""
+
+
+class StoreInUse(StoreError):
+    """A restore was refused because a process (a running txrobot) has the store open."""

@@ -3,17 +3,21 @@ path) or ``postgresql://...``."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from .base import Store
 from .exceptions import UnknownStore
 
-__all__ = ["STORE_KINDS", "make_store", "store_url"]
+__all__ = ["DEFAULT_STATE_DIR", "STORE_KINDS", "environment_url", "make_store", "store_url"]
 
 STORE_KINDS = ("memory", "sqlite", "postgresql")
 
 #: The SQLite file's name inside the state directory.
 STATE_FILE = "txrobot.db"
+
+#: The state directory when ``TXROBOT_STATE_DIR`` is not set (``txrobot up``'s default as well).
+DEFAULT_STATE_DIR = ".state"
 
 
 def store_url(database_url: str | None, state_dir: Path | None) -> str:
@@ -24,6 +28,14 @@ def store_url(database_url: str | None, state_dir: Path | None) -> str:
     if state_dir is not None:
         return f"sqlite:///{(Path(state_dir) / STATE_FILE).resolve()}"
     return "memory:"
+
+
+def environment_url(state_dir: Path | None = None) -> str:
+    """The store ``txrobot up`` would use here: ``TXROBOT_DATABASE_URL`` if set, else the SQLite file in
+    ``state_dir`` (default: ``TXROBOT_STATE_DIR``, else :data:`DEFAULT_STATE_DIR`)."""
+    if state_dir is None:
+        state_dir = Path(os.environ.get("TXROBOT_STATE_DIR", DEFAULT_STATE_DIR))
+    return store_url(os.environ.get("TXROBOT_DATABASE_URL") or None, state_dir)
 
 
 def make_store(url: str, *, synchronous: str = "full") -> Store:

@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from ._json import parse
 from ._schema import SCHEMA_VERSION
 from .base import Append, Delete, LoggedEvent, Op, Put, RaiseCounter, Store
 
@@ -45,7 +46,7 @@ class MemoryStore(Store):
                 )
 
     async def load(self, collection: str) -> dict[str, dict[str, Any]]:
-        return {key: json.loads(text) for key, text in self._docs.get(collection, {}).items()}
+        return {key: parse(text) for key, text in self._docs.get(collection, {}).items()}
 
     async def counter(self, name: str) -> int:
         return self._counters.get(name, 0)

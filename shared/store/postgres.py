@@ -3,19 +3,22 @@
 asyncpg, a small pool; documents and payloads are ``jsonb``. Durability is
 PostgreSQL's ``synchronous_commit`` (``on`` by default: a commit is flushed
 to the server's WAL before it returns); one commit per batch (group commit,
-:class:`~txrobot.shared.store.Store`). Migrations take an advisory lock, so
-two processes starting against one database migrate it once.
+:class:`~txrobot.shared.store.Store`), and one statement, hence one round trip,
+per commit (:data:`_COMMIT`; it was one per run of same-kind operations, plus
+BEGIN, COMMIT and the pool's reset: docs/benchmarks.md, "Durable store").
+Migrations take an advisory lock, so two processes starting against one
+database migrate it once.
 """
 
 from __future__ import annotations
 
-import itertools
-import json
 import math
 from collections.abc import Sequence
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
 
+from ._gc import paused_gc
+from ._json import parse
 from ._schema import check_version, pending
 from .base import Append, Delete, LoggedEvent, Op, Put, RaiseCounter, Store
 from .exceptions import StoreUnavailable
@@ -24,25 +27,59 @@ __all__ = ["PostgresStore"]
 
 _MIGRATION_LOCK = 0x7478_726F  # "txro": the advisory lock id held while migrating
 
-_SQL = {
-    Put: "INSERT INTO documents (collection, key, doc) VALUES ($1, $2, $3) "
-    "ON CONFLICT (collection, key) DO UPDATE SET doc = excluded.doc",
-    Delete: "DELETE FROM documents WHERE collection = $1 AND key = $2",
-    RaiseCounter: "INSERT INTO counters (name, value) VALUES ($1, $2) ON CONFLICT (name) "
-    "DO UPDATE SET value = greatest(counters.value, excluded.value)",
-    Append: "INSERT INTO events (id, type, source, at, payload) VALUES ($1, $2, $3, $4, $5)",
-}
+# One statement per batch, so a commit is one round trip: the batch collapsed to its net effect
+# (the last write of each document, the highest value of each counter, every event), written by
+# data-modifying CTEs on disjoint rows. A single statement is atomic without BEGIN/COMMIT.
+_COMMIT = """
+WITH put AS (
+    INSERT INTO documents (collection, key, doc)
+    SELECT c, k, d::jsonb FROM unnest($1::text[], $2::text[], $3::text[]) AS p(c, k, d)
+    ON CONFLICT (collection, key) DO UPDATE SET doc = excluded.doc
+), gone AS (
+    DELETE FROM documents USING unnest($4::text[], $5::text[]) AS g(c, k)
+    WHERE documents.collection = g.c AND documents.key = g.k
+), counted AS (
+    INSERT INTO counters (name, value) SELECT * FROM unnest($6::text[], $7::bigint[])
+    ON CONFLICT (name) DO UPDATE SET value = greatest(counters.value, excluded.value)
+), logged AS (
+    INSERT INTO events (id, type, source, at, payload)
+    SELECT i, t, s, a, p::jsonb FROM unnest($8::bigint[], $9::text[], $10::text[], $11::float8[], $12::text[])
+        AS e(i, t, s, a, p)
+)
+SELECT 1
+"""
 
 
-def _row(op: Op) -> tuple:
-    if isinstance(op, Put):
-        return (op.collection, op.key, op.text)
-    if isinstance(op, Delete):
-        return (op.collection, op.key)
-    if isinstance(op, RaiseCounter):
-        return (op.name, op.value)
-    e = op.event
-    return (e.id, e.type, e.source, e.timestamp, op.text)
+def _columns(batch: Sequence[Op]) -> tuple[list, ...]:
+    """The batch's net effect as the twelve arrays of :data:`_COMMIT`, applied in submission order."""
+    docs: dict[tuple[str, str], str | None] = {}  # None: deleted
+    counters: dict[str, int] = {}
+    events: list[Append] = []
+    for op in batch:
+        if isinstance(op, Put):
+            docs[(op.collection, op.key)] = op.text
+        elif isinstance(op, Delete):
+            docs[(op.collection, op.key)] = None
+        elif isinstance(op, RaiseCounter):
+            counters[op.name] = max(op.value, counters.get(op.name, op.value))
+        else:
+            events.append(op)
+    puts = [(c, k, text) for (c, k), text in docs.items() if text is not None]
+    gone = [(c, k) for (c, k), text in docs.items() if text is None]
+    return (
+        [c for c, _, _ in puts],
+        [k for _, k, _ in puts],
+        [t for _, _, t in puts],
+        [c for c, _ in gone],
+        [k for _, k in gone],
+        list(counters),
+        list(counters.values()),
+        [a.event.id for a in events],
+        [a.event.type for a in events],
+        [a.event.source for a in events],
+        [a.event.timestamp for a in events],
+        [a.text for a in events],
+    )
 
 
 class PostgresStore(Store):
@@ -68,7 +105,12 @@ class PostgresStore(Store):
 
         try:
             self._pool = await asyncpg.create_pool(
-                self.url, min_size=1, max_size=self._pool_size, init=_codecs, command_timeout=30
+                self.url,
+                min_size=1,
+                max_size=self._pool_size,
+                init=_codecs,
+                reset=_keep_session,
+                command_timeout=30,
             )
         except (OSError, asyncpg.PostgresError) as exc:
             raise StoreUnavailable(
@@ -105,13 +147,13 @@ class PostgresStore(Store):
             self._pool = None
 
     async def _commit(self, batch: Sequence[Op]) -> None:
-        async with self._acquire() as conn, conn.transaction():
-            for kind, run in itertools.groupby(batch, key=type):  # runs keep the submission order
-                await conn.executemany(_SQL[kind], [_row(op) for op in run])
+        async with self._acquire() as conn:
+            await conn.execute(_COMMIT, *_columns(batch))
 
     async def load(self, collection: str) -> dict[str, dict[str, Any]]:
-        rows = await self._fetch("SELECT key, doc FROM documents WHERE collection = $1", collection)
-        return {row["key"]: row["doc"] for row in rows}
+        with paused_gc():  # a restart's thousands of documents, all kept, decoded as they arrive
+            rows = await self._fetch("SELECT key, doc FROM documents WHERE collection = $1", collection)
+            return {row["key"]: row["doc"] for row in rows}
 
     async def counter(self, name: str) -> int:
         rows = await self._fetch("SELECT value FROM counters WHERE name = $1", name)
@@ -164,8 +206,15 @@ class PostgresStore(Store):
 
 
 async def _codecs(conn: Any) -> None:
-    # Documents go in as the JSON text the store made at submission, and come back parsed.
-    await conn.set_type_codec("jsonb", encoder=lambda text: text, decoder=json.loads, schema="pg_catalog")
+    # Documents go in as the JSON text the store made at submission, and come back parsed (by
+    # pydantic-core's parser: about twice as fast as json.loads on a restart's thousands of documents).
+    await conn.set_type_codec("jsonb", encoder=lambda text: text, decoder=parse, schema="pg_catalog")
+
+
+async def _keep_session(conn: Any) -> None:
+    """Return a connection to the pool as it is: the store leaves no session state behind (the
+    migration lock is released explicitly), and asyncpg's default reset costs a round trip per commit.
+    An open transaction is still rolled back by asyncpg before this runs."""
 
 
 async def _version(conn: Any) -> int:

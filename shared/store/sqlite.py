@@ -12,7 +12,6 @@ operation (group commit, :class:`~txrobot.shared.store.Store`).
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import sqlite3
 from collections.abc import Callable, Sequence
@@ -20,6 +19,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, TypeVar
 
+from ._gc import paused_gc
+from ._json import parse
 from ._schema import check_version, pending
 from .base import Append, Delete, LoggedEvent, Op, Put, RaiseCounter, Store
 from .exceptions import StoreUnavailable
@@ -140,7 +141,8 @@ class SqliteStore(Store):
 
     async def load(self, collection: str) -> dict[str, dict[str, Any]]:
         rows = await self._query("SELECT key, doc FROM documents WHERE collection = ?", (collection,))
-        return {key: json.loads(doc) for key, doc in rows}
+        with paused_gc():  # a restart's thousands of documents, all kept
+            return {key: parse(doc) for key, doc in rows}
 
     async def counter(self, name: str) -> int:
         rows = await self._query("SELECT value FROM counters WHERE name = ?", (name,))
@@ -151,7 +153,7 @@ class SqliteStore(Store):
             "SELECT id, type, payload, source, at FROM events WHERE id > ? ORDER BY id LIMIT ?",
             (after, max(0, limit)),
         )
-        return [LoggedEvent(i, t, json.loads(p), s, a) for i, t, p, s, a in rows]
+        return [LoggedEvent(i, t, parse(p), s, a) for i, t, p, s, a in rows]
 
     async def event_bounds(self) -> tuple[int, int]:
         rows = await self._query("SELECT coalesce(min(id), 0), coalesce(max(id), 0) FROM events", ())
