@@ -12,6 +12,7 @@ this is how they hang together::
     TxrobotError                      this module
     ├── ServiceError                  txrobot.services.exceptions (the gateway maps it to 4xx/5xx)
     │   ├── … chat errors             txrobot.services.chat.exceptions
+    │   ├── … leader lease errors     txrobot.services.leadership.exceptions
     │   └── … LLM service errors      txrobot.services.llm.exceptions
     ├── BusError                      txrobot.shared.bus.exceptions
     ├── StoreError                    txrobot.shared.store.exceptions

@@ -24,6 +24,7 @@ MODULES = [
     pytest.param("txrobot.shared.store.exceptions", id="shared/store"),
     pytest.param("txrobot.services.exceptions", id="services"),
     pytest.param("txrobot.services.chat.exceptions", id="services/chat"),
+    pytest.param("txrobot.services.leadership.exceptions", id="services/leadership"),
     pytest.param("txrobot.services.llm.exceptions", id="services/llm"),
     pytest.param("txrobot.services.robots.exceptions", id="services/robots"),
     pytest.param("txrobot.llm.exceptions", id="llm"),

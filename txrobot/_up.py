@@ -23,6 +23,7 @@ from txrobot.services.gateway import Gateway, GatewayConfig
 from txrobot.services.llm.config import LLMServiceConfig
 from txrobot.services.robots import RobotCredentials
 from txrobot.services.robots.config import RobotPortConfig
+from txrobot.shared.bus import Bus, BusError, make_bus
 from txrobot.shared.robot.thrift_link import ThriftLink
 from txrobot.shared.store import Store, StoreError, make_store, store_url
 from txrobot.system import ControlPlane
@@ -59,7 +60,7 @@ async def run_up(args: argparse.Namespace) -> int:
     robot_port = RobotPortConfig()
     credentials = RobotCredentials.from_environment(config.state_dir)
     store = open_store(config.state_dir)
-    plane = ControlPlane(credentials=credentials, store=store)
+    plane = ControlPlane(credentials=credentials, store=store, bus=await open_bus())
     if backend is not None:
         plane.add_llm(backend, llm_config)  # before start, which restores the requests and chats
     try:
@@ -92,6 +93,18 @@ def open_store(state_dir: Path) -> Store:
         return make_store(url, synchronous=os.environ.get("TXROBOT_SQLITE_SYNC", "full"))
     except ValueError as exc:
         raise SystemExit(f"txrobot up: {exc}") from exc
+
+
+async def open_bus() -> Bus:
+    """The bus ``TXROBOT_BUS_URL`` names (``nats://``: a NATS server), else the in-process bus.
+
+    The control plane closes it after its services stopped.
+    """
+    url = os.environ.get("TXROBOT_BUS_URL") or None
+    try:
+        return await make_bus(url)
+    except (ValueError, BusError) as exc:
+        raise SystemExit(f"txrobot up: TXROBOT_BUS_URL: {exc}") from exc
 
 
 def _llm_config(fewshot: str | None) -> LLMServiceConfig | None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ipaddress
 import ssl
+import sys
 from dataclasses import dataclass, field
 
 from txrobot.llm.backends import Backend
@@ -78,9 +79,9 @@ class ControlPlane:
         self.store = store if store is not None else make_store("memory:")
         inner = bus or InProcessBus(self.clock)
         self.events: EventLog | None = None
-        """The event log (on the in-process bus: the ids are its sequence numbers)."""
-        if isinstance(inner, InProcessBus):
-            self.events = EventLog(self.store, inner, self.config.events)
+        """The event log of what this process publishes (the ids are the bus's sequence numbers)."""
+        if _numbers_its_events(inner):
+            self.events = EventLog(self.store, inner, self.config.events)  # type: ignore[arg-type]
             self.bus: Bus = LoggedBus(inner, self.events)
         else:
             self.bus = inner
@@ -245,6 +246,18 @@ class ControlPlane:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
+
+
+def _numbers_its_events(bus: Bus) -> bool:
+    """Whether ``bus`` numbers its events itself (``resume_seq``), so the event log can keep them.
+
+    A NATS bus numbers what this process publishes: with one publishing process the ids are durable
+    and unique; several publishing processes would need the store's sequence instead (not done).
+    """
+    if isinstance(bus, InProcessBus):
+        return True
+    nats = sys.modules.get("txrobot.shared.bus.nats")  # not loaded: the bus cannot be a NatsBus
+    return nats is not None and isinstance(bus, nats.NatsBus)
 
 
 def _is_loopback(host: str) -> bool:

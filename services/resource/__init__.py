@@ -1,5 +1,5 @@
 """Resource service: robots' resources, heartbeats and leases."""
 
-from .service import ResourceConfig, ResourceService
+from .service import Leadership, ResourceConfig, ResourceService
 
-__all__ = ["ResourceConfig", "ResourceService"]
+__all__ = ["Leadership", "ResourceConfig", "ResourceService"]

@@ -12,6 +12,10 @@ holds anything, so there is no partial lease and no deadlock. An exclusive
 resource has at most one holder, a shared one any number. Each exclusive
 lease carries the resource's new epoch (fencing token); robot nodes refuse
 commands with an older one, so a displaced holder's late command is refused.
+
+With a leader lease (``leader``, several resource services of which one leads), leases are granted
+only while it holds, and epochs start at ``term << 32``: a deposed leader grants nothing, and what
+the next leader grants is above everything an earlier term handed out.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import contextlib
 import math
 from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from pydantic import ValidationError
 
@@ -38,13 +42,24 @@ from txrobot.services.exceptions import (
     UnknownResourceKind,
     UnknownRobot,
 )
+from txrobot.services.leadership.exceptions import NotLeader
 from txrobot.shared.bus import Bus, Subscription, SubscriptionClosed
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Lease, Resource, ResourceState, Sharing
 from txrobot.shared.store import Store
 
-__all__ = ["ResourceConfig", "ResourceService"]
+__all__ = ["Leadership", "ResourceConfig", "ResourceService"]
+
+
+class Leadership(Protocol):
+    """What the resource service asks a leader lease (:class:`~txrobot.services.leadership.LeaderLease`)."""
+
+    def current_term(self) -> int | None:
+        """The term this process leads in, or ``None``."""
+
+    def is_leader(self) -> bool:
+        """Whether this process holds the lease now."""
 
 
 @dataclass
@@ -74,8 +89,10 @@ class ResourceService:
         clock: Clock | None = None,
         config: ResourceConfig | None = None,
         store: Store | None = None,
+        leader: Leadership | None = None,
     ) -> None:
-        """``store``: where robot registrations and the epoch generation are kept (:meth:`restore`)."""
+        """``store``: where robot registrations and the epoch generation are kept (:meth:`restore`);
+        ``leader``: grant leases only while it holds (epochs then follow its term)."""
         self._bus = bus
         self._catalogue = catalogue or default_catalogue()
         self._clock = clock or MonotonicClock()
@@ -90,6 +107,8 @@ class ResourceService:
         self._durable = Durable(store, "robots")
         self.epoch_floor = 0
         """Where a resource new to this process starts its epochs: above every epoch of earlier runs."""
+        self._leader = leader
+        self._term: int | None = None
         self._listeners: list[Callable[[str], None]] = []
 
     # -- lifecycle -------------------------------------------------------
@@ -187,15 +206,19 @@ class ResourceService:
         await self._durable.commit()  # the robot's reply waits for the registration to be kept
         return registered
 
-    async def restore(self) -> None:
+    async def restore(self, *, term: int | None = None) -> None:
         """Start a new epoch generation and bring back the registered robots (offline until they
         register again).
 
         Each start of the service is a generation; epochs of resources new to it start at
         ``generation << 32``, so they are above every epoch any earlier run handed out and robot
-        nodes that kept their fences accept the new leases.
+        nodes that kept their fences accept the new leases. ``term`` (the leader lease's term, which
+        rises across fail-overs) is the generation when given, unless the store's count is higher.
         """
         generation = await self._durable.counter("generation")
+        if term is not None:
+            generation = max(generation, term)
+            self._term = term
         self._durable.count(generation + 1, "generation")
         self.epoch_floor = generation << 32
         for robot, doc in (await self._durable.load()).items():
@@ -455,6 +478,8 @@ class ResourceService:
 
     def _lease_request(self, holder: str, resource_ids: Iterable[str]) -> list[_Entry]:
         check_id(holder, "holder")
+        if self._leader is not None:
+            self._check_leader()
         ids = _unique(resource_ids)
         if not ids:
             raise InvalidArgument("a lease needs at least one resource id", holder=holder)
@@ -484,6 +509,20 @@ class ResourceService:
         for lease in granted:
             await self._publish("resource.leased", lease=lease.model_dump(mode="json"))
         return granted
+
+    def _check_leader(self) -> None:
+        """Fencing: refuse to grant unless this process leads; a new term raises the epochs above it."""
+        assert self._leader is not None
+        term = self._leader.current_term()
+        if term is None or not self._leader.is_leader() or (self._term is not None and term < self._term):
+            raise NotLeader(f"this resource service does not lead (term {term})", name="resources", term=term)
+        if term != self._term:
+            self._term = term
+            self.epoch_floor = max(self.epoch_floor, term << 32)
+            for entry in self._entries.values():
+                if entry.resource.epoch < self.epoch_floor:
+                    entry.resource.epoch = self.epoch_floor
+                    self._changed(entry.resource.id)
 
     def _release(self, entry: _Entry, holder: str) -> None:
         del entry.leases[holder]

@@ -256,10 +256,12 @@ class NatsBus(Bus):
             raise TypeError(f"payload must be a mapping, got {type(payload).__name__}")
         subject = self._subject(topic)
         reply = self._subject(reply_to) if reply_to else ""
-        event = self._event(topic, payload, source, reply_to)
-        data = _encode(event)
         if self._pending:
             await asyncio.wait(list(self._pending))
+        # numbered after the last await before sending: events leave in the order of their seq, so
+        # an event log recording them as they are published sees its ids rise
+        event = self._event(topic, payload, source, reply_to)
+        data = _encode(event)
         try:
             await self._nc.publish(subject, data, reply=reply)
         except nats.errors.Error as exc:
