@@ -266,18 +266,102 @@ def _typical(backend, schema, reps: int) -> list[list]:
     for text in TYPICALS:
         firsts, totals, tokens = [], [], 0
         for _ in range(reps):
-            requests = [_ask(text), _ask(text, 0.7), _ask(text, 0.7)]
-            done: dict[int, float] = {}
-            started = time.perf_counter()
-            answers = backend.generate(
-                requests, schema=schema, max_tokens=384,
-                on_finished=lambda row, done=done: done.setdefault(row, time.perf_counter()),
-            )  # fmt: skip
-            totals.append(time.perf_counter() - started)
-            firsts.append(done.get(0, started + totals[-1]) - started)
-            tokens = answers[0].tokens
+            first, total, tokens = _one_batch(backend, schema, text)
+            firsts.append(first)
+            totals.append(total)
         rows.append([text, median(firsts), median(totals), tokens])
     return rows
+
+
+def _one_batch(backend, schema, text: str) -> tuple[float, float, int]:
+    """Greedy and two sampled in one batch: (first choice s, all three s, greedy tokens)."""
+    requests = [_ask(text), _ask(text, 0.7), _ask(text, 0.7)]
+    done: dict[int, float] = {}
+    started = time.perf_counter()
+    answers = backend.generate(
+        requests, schema=schema, max_tokens=384,
+        on_finished=lambda row, done=done: done.setdefault(row, time.perf_counter()),
+    )  # fmt: skip
+    total = time.perf_counter() - started
+    return done.get(0, started + total) - started, total, answers[0].tokens
+
+
+def _greedy_first(backend, schema, text: str) -> tuple[float, float, int]:
+    """The greedy answer alone, then the two sampled in one batch (what the LLM service does)."""
+    started = time.perf_counter()
+    greedy = backend.generate([_ask(text)], schema=schema, max_tokens=384)[0]
+    first = time.perf_counter() - started
+    backend.generate([_ask(text, 0.7), _ask(text, 0.7)], schema=schema, max_tokens=384)
+    return first, time.perf_counter() - started, greedy.tokens
+
+
+def _orders(backend, schema, reps: int) -> list[list]:
+    """Both orders of generation on the same requests, interleaved (a change of load hits both)."""
+    orders = {"one batch of 3": _one_batch, "greedy alone, then 2": _greedy_first}
+    rows = []
+    for text in TYPICALS:
+        runs: dict[str, list[tuple[float, float, int]]] = {name: [] for name in orders}
+        for _ in range(reps):
+            for name, order in orders.items():
+                runs[name].append(order(backend, schema, text))
+        for name, measured in runs.items():
+            firsts, totals = [m[0] for m in measured], [m[1] for m in measured]
+            rows.append([text, name, median(firsts), median(totals), measured[-1][2]])
+    return rows
+
+
+def _service_times(backend, reps: int) -> list[list]:
+    """Through the LLM service: submit → the first ``llm.choice.ready`` → ``llm.choices.ready``,
+    greedy first (now) and all in one call (before), interleaved on the same requests."""
+    from txrobot.llm.choices import ChoiceSettings
+    from txrobot.services.llm import LLMService, LLMServiceConfig
+    from txrobot.shared.bus import InProcessBus
+
+    class _World:
+        locations = DEFAULT_LOCATIONS
+
+    orders = {"greedy first": True, "one call (before)": False}
+
+    async def one(bus, service, text: str) -> tuple[float, float, int]:
+        events = bus.subscribe(["llm.choice.ready", "llm.choices.ready"])
+        started = time.perf_counter()
+        record = await service.submit(text)
+        first = None
+        async for event in events:
+            if event.payload["request"] != record.id:
+                continue
+            if first is None:
+                first = time.perf_counter() - started
+            if event.type == "llm.choices.ready":
+                break
+        total = time.perf_counter() - started
+        events.close()
+        return first if first is not None else total, total, len(record.choices)
+
+    async def run() -> list[list]:
+        bus = InProcessBus()
+        services = {
+            name: LLMService(
+                bus, backend, transactions=None, triggers=None, world=_World(),  # type: ignore[arg-type]
+                config=LLMServiceConfig(choices=ChoiceSettings(greedy_first=greedy)),
+            )
+            for name, greedy in orders.items()
+        }  # fmt: skip
+        rows = []
+        for text in TYPICALS:
+            runs: dict[str, list[tuple[float, float, int]]] = {name: [] for name in orders}
+            for _ in range(reps):
+                for name, service in services.items():
+                    runs[name].append(await one(bus, service, text))
+            for name, measured in runs.items():
+                firsts, totals = [m[0] for m in measured], [m[1] for m in measured]
+                rows.append([text, name, median(firsts), median(totals), measured[-1][2]])
+        for service in services.values():
+            await service.stop()
+        await bus.close()
+        return rows
+
+    return asyncio.run(run())
 
 
 def _evaluation(engine: str, threads: int | None) -> list:
@@ -478,6 +562,11 @@ def main() -> None:
     parser.add_argument("--guides", action="store_true", help="the issue-5 sections (transformers guides)")
     parser.add_argument("--max-tokens", type=int, default=96, help="--guides: tokens per answer")
     parser.add_argument("--skip-whitespace", action="store_true", help="--guides: skip compact/free")
+    parser.add_argument(
+        "--choices-only",
+        action="store_true",
+        help="only the time to the first and to all three choices: both orders, and through the service",
+    )
     args = parser.parse_args()
     print(machine_line())
     print(load_line("start"))
@@ -490,6 +579,9 @@ def main() -> None:
         f"llamacpp engine: load + warm {time.perf_counter() - started:.2f} s ({parts}; "
         f"prefix {llama.prefix_stats}); model {llama.model_path.name if llama.model_path else '-'}"
     )
+    if args.choices_only:
+        _choices_only(args, llama, schema)
+        return
     transformers = None
     if not args.no_transformers:
         started = time.perf_counter()
@@ -538,6 +630,23 @@ def main() -> None:
     print(f"this process: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     if args.guides:
         _issue5(args)
+    print(load_line("end"))
+
+
+def _choices_only(args, llama: LlamaCppBackend, schema) -> None:
+    """Issue 17, greedy first: both orders of generation on the engine, then the LLM service's times."""
+    rows = _orders(llama, schema, args.reps)
+    print_table(
+        ["request", "order", "first choice s", "three choices s", "greedy tokens"], rows,
+        formats=[None, None, ".2f", ".2f", None],
+        title=f"llamacpp engine, guided, {args.threads} thread(s), median of {args.reps} (interleaved)",
+    )  # fmt: skip
+    print(load_line("after the orders"))
+    print_table(
+        ["request", "order", "first choice s", "all choices s", "choices"], _service_times(llama, args.reps),
+        formats=[None, None, ".2f", ".2f", None],
+        title="LLM service: submit to the first llm.choice.ready and to llm.choices.ready (no twin)",
+    )  # fmt: skip
     print(load_line("end"))
 
 

@@ -4,12 +4,20 @@ The first answer is greedy (temperature 0), the rest are sampled at a higher
 temperature; answers that mean the same plan are merged, answers that do
 not parse or cannot run here are filtered out (and reported with their
 reason), and if none is left the result says so plainly.
+
+Order of generation (issue 17): the greedy answer is generated alone first
+and the sampled ones follow in one batch, so :func:`stream_choices` can hand
+out the greedy choice while the others are still being generated. On the
+llama.cpp engine (2 cores, docs/benchmarks.md) the greedy answer alone is
+ready in 0.55x the time a batch of three takes (a batch ends all its rows
+together), and all three take 1.3x as long. ``ChoiceSettings.greedy_first=False``
+asks for all of them in one call, as before.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
@@ -22,7 +30,7 @@ from .prompts import FewShotExample, system_prompt
 from .sentences import describe
 from .vocabulary import Response, response_schema
 
-__all__ = ["Choice", "ChoiceSet", "ChoiceSettings", "Rejected", "generate_choices"]
+__all__ = ["Choice", "ChoiceSet", "ChoiceSettings", "Rejected", "generate_choices", "stream_choices"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +49,8 @@ class ChoiceSettings:
     """System prompt variant (see :data:`~txrobot.llm.PROMPTS`)."""
     examples: tuple[FewShotExample, ...] = ()
     """Few-shot examples appended to the system prompt."""
+    greedy_first: bool = True
+    """Generate the greedy answer alone, then the sampled ones in one call (False: all in one call)."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.n <= 10:
@@ -127,43 +137,82 @@ async def generate_choices(
     ``corrections``: one entry per earlier attempt whose answers all failed, with why
     (:mod:`~txrobot.llm.correction`); each becomes a correction turn after the request.
     """
+    result = ChoiceSet(request=text)
+    async for partial in stream_choices(backend, text, environment, settings, corrections=corrections):
+        result = partial
+    return result
+
+
+async def stream_choices(
+    backend: Backend,
+    text: str,
+    environment: Environment,
+    settings: ChoiceSettings | None = None,
+    *,
+    corrections: Sequence[Sequence[FailedAnswer]] = (),
+) -> AsyncIterator[ChoiceSet]:
+    """:func:`generate_choices` step by step: the result so far after each backend call.
+
+    With ``settings.greedy_first`` (and ``n > 1``) it yields twice: after the greedy answer
+    alone, then after the sampled ones; otherwise once. The same :class:`ChoiceSet` grows:
+    choices already yielded keep their index, new ones are appended (a sampled answer equal to
+    an earlier choice only adds its temperature to it).
+    """
     settings = settings or ChoiceSettings()
     if not text.strip():
         raise ValueError("the request text is empty")
     messages = corrected_chat(chat_for(text, environment, settings), text, corrections)
     temperatures = [0.0] + [settings.temperature] * (settings.n - 1)
-    requests = [GenerationRequest(messages, t) for t in temperatures]
     schema = response_schema(bounded=True, locations=environment.locations) if settings.guided else None
-    answers = await backend.complete_many(requests, max_tokens=settings.max_tokens, schema=schema)
-    return collect_choices(text, answers, temperatures, environment)
+    rounds = [temperatures[:1], temperatures[1:]] if settings.greedy_first else [temperatures]
+    collector = _Collector(text, environment)
+    for batch in filter(None, rounds):
+        requests = [GenerationRequest(messages, t) for t in batch]
+        answers = await backend.complete_many(requests, max_tokens=settings.max_tokens, schema=schema)
+        for answer, temperature in zip(answers, batch, strict=True):
+            collector.add(answer, temperature)
+        yield collector.result
 
 
 def collect_choices(
     text: str, answers: Sequence[str], temperatures: Sequence[float], environment: Environment
 ) -> ChoiceSet:
     """Validate ``answers`` (one per temperature), merge duplicates, keep the order."""
-    result = ChoiceSet(request=text)
-    by_key: dict[str, int] = {}
+    collector = _Collector(text, environment)
     for answer, temperature in zip(answers, temperatures, strict=True):
+        collector.add(answer, temperature)
+    return collector.result
+
+
+class _Collector:
+    """Validates answers one at a time into a growing :class:`ChoiceSet` (duplicates merged)."""
+
+    def __init__(self, text: str, environment: Environment) -> None:
+        self.result = ChoiceSet(request=text)
+        self._environment = environment
+        self._by_key: dict[str, int] = {}
+
+    def add(self, answer: str, temperature: float) -> None:
         try:
             response = parse_response(answer)
-            check_response(response, environment)
+            check_response(response, self._environment)
         except InvalidResponse as exc:
             kind = type(exc).__name__
-            result.rejected.append(
+            self.result.rejected.append(
                 Rejected(text=answer, reason=exc.message, kind=kind, temperature=temperature)
             )
-            continue
+            return
         key = json.dumps(response.model_dump(mode="json"), sort_keys=True)
-        if key in by_key:
-            result.choices[by_key[key]].temperatures.append(temperature)
-            continue
-        by_key[key] = len(result.choices)
-        choice = Choice(
-            index=len(result.choices),
-            response=response,
-            sentences=describe(response),
-            temperatures=[temperature],
+        choices = self.result.choices
+        if key in self._by_key:
+            choices[self._by_key[key]].temperatures.append(temperature)
+            return
+        self._by_key[key] = len(choices)
+        choices.append(
+            Choice(
+                index=len(choices),
+                response=response,
+                sentences=describe(response),
+                temperatures=[temperature],
+            )
         )
-        result.choices.append(choice)
-    return result

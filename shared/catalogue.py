@@ -71,6 +71,7 @@ SYSTEM_EVENT_TYPES = (
     "trigger.removed",
     "parameter.changed",
     "llm.request.received",
+    "llm.choice.ready",
     "llm.choices.ready",
     "llm.failed",
     "llm.choice.selected",

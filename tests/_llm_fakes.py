@@ -11,6 +11,7 @@ from txrobot.llm.backends import Backend, Message
 KITCHEN = '[{"Direct":{"instructions":[{"LoomoDrivesTo":{"NamedLocation":"kitchen"}}]}}]'
 BEDROOM = '[{"Direct":{"instructions":[{"LoomoDrivesTo":{"NamedLocation":"bedroom"}}]}}]'
 GARAGE = '[{"Direct":{"instructions":[{"LoomoDrivesTo":{"NamedLocation":"garage"}}]}}]'
+STOP = '[{"Direct":{"instructions":["StartingEmergencyStop"]}}]'
 GREET_ON_PERSON = (
     '[{"EventBased":{"event":"PersonDetected","instructions":[{"LoomoSpeaks":"Hello!"}]}},'
     '{"Direct":{"instructions":[{"LoomoDrivesTo":{"NamedLocation":"kitchen"}}]}}]'
@@ -45,3 +46,18 @@ class ScriptedBackend(Backend):
         answer = self.answers[self._next]
         self._next += 1
         return answer
+
+
+class GatedBackend(ScriptedBackend):
+    """A scripted backend whose sampled rounds (every temperature > 0) wait until ``gate`` is set."""
+
+    def __init__(self, answers: Iterable[str], **options: Any) -> None:
+        super().__init__(answers, **options)
+        self.gate = asyncio.Event()
+        self.rounds: list[list[float]] = []
+
+    async def complete_many(self, requests, *, max_tokens=512, schema=None) -> list[str]:
+        self.rounds.append([r.temperature for r in requests])
+        if all(r.temperature > 0 for r in requests):
+            await self.gate.wait()
+        return await super().complete_many(requests, max_tokens=max_tokens, schema=schema)

@@ -97,6 +97,7 @@ async def choosing(chat: ChatService, text: str = "go somewhere") -> str:
     session = chat.create()
     await chat.send(session.id, text)
     assert session.state is ChatState.CHOOSING
+    await chat.llm.wait(session.request)  # the greedy choice comes first; the sampled ones join it
     return session.id
 
 

@@ -230,8 +230,22 @@ def _instructions() -> list[tuple[str, str]]:
     return [tuple(line.split(None, 1)) for line in lines if line and not line.startswith("#")]
 
 
+def _stages() -> list[list[tuple[str, str]]]:
+    """The build stages, each from its FROM on."""
+    stages: list[list[tuple[str, str]]] = []
+    for instruction in _instructions():
+        if instruction[0] == "FROM":
+            stages.append([])
+        stages[-1].append(instruction)
+    return stages
+
+
+def _runs(stage: list[tuple[str, str]]) -> str:
+    return " ".join(argument for keyword, argument in stage if keyword == "RUN")
+
+
 def test_the_dockerfile_installs_cpu_torch_and_the_model_then_the_project_and_runs_unprivileged():
-    instructions = _instructions()
+    instructions = _stages()[-1]  # the image itself
     keywords = [keyword for keyword, _ in instructions]
     arguments = {keyword: argument for keyword, argument in instructions}  # the last of each
     assert instructions[0] == ("FROM", "python:3.11-slim")
@@ -249,6 +263,40 @@ def test_the_dockerfile_installs_cpu_torch_and_the_model_then_the_project_and_ru
     assert "/health" in arguments["HEALTHCHECK"] and "python" in arguments["HEALTHCHECK"]
     command = ["txrobot", "up", "--robots", "0", "--host", "0.0.0.0", "--robot-host", "0.0.0.0"]
     assert json.loads(arguments["CMD"]) == command
+
+
+def test_the_dockerfile_builds_llama_cpp_with_the_install_script_in_a_stage_of_its_own():
+    build, image = _stages()
+    assert build[0] == ("FROM", "python:3.11-slim AS llamacpp")
+    runs = _runs(build)
+    assert "build-essential" in runs and "cmake" in runs  # compilers in the build stage only
+    assert ("COPY", "scripts/install-llamacpp.sh scripts/") in build
+    # the script's own CPU-safe flags (from /proc/cpuinfo), overridable by a build argument
+    assert ("ARG", 'TXROBOT_LLAMA_CMAKE_ARGS=""') in build
+    assert runs.index("python -m venv .venv") < runs.index("bash scripts/install-llamacpp.sh")
+    assert "import llama_cpp" in runs  # a skipped build (no compiler) fails the image
+    assert ("COPY", "--from=llamacpp /opt/txrobot/.venv /opt/txrobot/.venv") in image
+    environment = " ".join(argument for keyword, argument in image if keyword == "ENV")
+    assert "PATH=/opt/txrobot/.venv/bin:$PATH" in environment
+    assert "build-essential" not in _runs(image) and "apt-get" not in _runs(image)
+    # the warm-up after the project (merge + prefix state), the cache handed to the user
+    image_runs = _runs(image)
+    assert image_runs.index("pip install .") < image_runs.index("python -m txrobot.llm.backends.llamacpp")
+    assert "chown -R txrobot:txrobot /opt/txrobot/models/.cache" in image_runs
+    assert "!scripts/install-llamacpp.sh" in (ROOT / ".dockerignore").read_text().split()
+
+
+def test_the_install_script_builds_the_version_the_llamacpp_extra_pins_without_amx():
+    script = (ROOT / "scripts" / "install-llamacpp.sh").read_text()
+    extra = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    version = re.search(r"^VERSION=(\S+)$", script, re.M).group(1)
+    assert extra["llamacpp"] == [f"llama-cpp-python[server]=={version}"]
+    flags = subprocess.run(
+        ["bash", str(ROOT / "scripts" / "install-llamacpp.sh"), "--print-flags"],
+        capture_output=True, text=True, check=True, timeout=30,
+    ).stdout  # fmt: skip
+    if os.uname().machine in ("x86_64", "amd64"):
+        assert "-DGGML_NATIVE=OFF" in flags and "-DGGML_AMX_INT8=OFF" in flags
 
 
 def test_the_dockerfile_copies_every_package_folder_and_the_dockerignore_keeps_the_rest_out():

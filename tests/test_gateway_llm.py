@@ -9,7 +9,7 @@ from collections.abc import AsyncIterator
 import httpx
 import pytest
 import websockets
-from _llm_fakes import BEDROOM, GARAGE, KITCHEN, ScriptedBackend
+from _llm_fakes import BEDROOM, GARAGE, KITCHEN, STOP, GatedBackend, ScriptedBackend
 
 from txrobot.services.gateway import Gateway, GatewayConfig
 
@@ -74,12 +74,14 @@ async def test_steps_are_events_on_the_websocket(llm_gateway, client):
         request = (await client.post("/llm/requests", json={"text": "kitchen"})).json()
         await client.post(f"/llm/requests/{request['id']}/choose", json={"choice": 0})
         seen = []
-        while len(seen) < 5:
+        while len(seen) < 7:
             message = json.loads(await asyncio.wait_for(ws.recv(), 5))
             if message.get("op") == "event":
                 seen.append(message["event"]["type"])
     assert seen == [
         "llm.request.received",
+        "llm.choice.ready",  # the greedy answer (kitchen), offered alone
+        "llm.choice.ready",  # the sampled bedroom (the sampled kitchen merged into the first)
         "llm.choices.ready",
         "llm.choice.selected",
         "llm.verdict",
@@ -140,3 +142,37 @@ async def test_gateway_without_a_language_model_answers_503(gateway):
         response = await http.post("/llm/requests", json={"text": "kitchen"})
     assert response.status_code == 503
     assert "without a language model" in response.json()["error"]["message"]
+
+
+# -- greedy first (issue 17) ----------------------------------------------------------------------
+
+
+async def test_a_request_shows_its_greedy_choice_while_the_others_are_generated(plane, llm_gateway, client):
+    gated = plane.llm.backend = GatedBackend([KITCHEN, BEDROOM, KITCHEN])
+    url = llm_gateway.url.replace("http", "ws", 1) + f"/ws?token={TOKEN}&topics=llm.choice.ready"
+    async with websockets.connect(url) as ws:
+        assert json.loads(await ws.recv())["op"] == "subscribed"
+        request = (await client.post("/llm/requests", params={"wait": "false"}, json={"text": "k"})).json()
+        event = json.loads(await asyncio.wait_for(ws.recv(), 5))["event"]
+        assert event["payload"]["request"] == request["id"] and event["payload"]["index"] == 0
+        partial = (await client.get(f"/llm/requests/{request['id']}")).json()
+        assert partial["state"] == "generating"
+        assert [c["sentences"] for c in partial["choices"]] == [["Loomo reaches the kitchen"]]
+        assert partial["choices"][0] == event["payload"]["choice"]
+        gated.gate.set()
+        joined = json.loads(await asyncio.wait_for(ws.recv(), 5))["event"]
+        assert joined["payload"]["index"] == 1
+    done = (await client.get(f"/llm/requests/{request['id']}", params={"wait": 5})).json()
+    assert done["state"] == "ready" and len(done["choices"]) == 2
+
+
+async def test_the_greedy_choice_can_be_picked_before_the_others_arrive(plane, client):
+    gated = plane.llm.backend = GatedBackend([STOP, KITCHEN, BEDROOM])
+    request = (await client.post("/llm/requests", params={"wait": "false"}, json={"text": "stop"})).json()
+    await eventually(lambda: plane.llm.get(request["id"]).offering)
+    response = await client.post(f"/llm/requests/{request['id']}/choose", json={"choice": 0})
+    assert response.status_code == 200 and response.json()["executed"]
+    gated.gate.set()
+    await eventually(lambda: plane.llm.get(request["id"]).attempts[0].seconds is not None)
+    body = (await client.get(f"/llm/requests/{request['id']}")).json()
+    assert body["state"] == "executed" and len(body["choices"]) == 1  # the rest were dropped

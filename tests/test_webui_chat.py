@@ -175,3 +175,34 @@ async def test_a_dropped_connection_says_reconnecting_and_replays_what_the_page_
     resumed = re.compile(r"Resumed: [1-9]\d* missed events? replayed")
     await expect(page.locator("#notice")).to_contain_text(resumed)
     await stack.plane.transactions.abort(missed.id)
+
+
+class HeldBack(KeywordBackend):
+    """Kitchen greedily at once; the sampled answers (bedroom) wait for ``gate``."""
+
+    def __init__(self) -> None:
+        super().__init__([], default=KITCHEN)
+        self.gate = asyncio.Event()
+
+    async def complete(self, messages, *, temperature=0.0, **kwargs) -> str:
+        if temperature > 0:
+            await self.gate.wait()
+            return BEDROOM
+        return KITCHEN
+
+
+async def test_the_greedy_choice_shows_first_and_the_sampled_one_joins_it(tmp_path, chromium):
+    backend = HeldBack()
+    async with running_stack(backend, tmp_path) as stack:
+        page = await open_chat(await chromium.new_context(), stack)
+        await say(page, "drive somewhere")
+        choices = page.locator("button.choice:enabled")
+        await expect(page.locator("#chat")).to_have_attribute("data-state", "choosing")
+        await expect(choices).to_have_count(1)
+        await expect(page.locator("li.choices .text").last).to_contain_text("More are on the way")
+        backend.gate.set()  # the sampled answers arrive: the same list grows
+        await expect(choices).to_have_count(2)
+        await expect(choices.nth(1)).to_contain_text("2. Loomo reaches the bedroom")
+        await expect(page.locator("li.choices .text").last).not_to_contain_text("More are on the way")
+        await choices.nth(1).click()
+        await expect(page.locator("li.verdict").last).to_contain_text("choice 2")

@@ -16,6 +16,7 @@ export class Chat {
     Object.assign(this, { root, transcript, form, input, button, pending, onVerdict, onRender, onError });
     this.session = null;
     this.shown = 0;
+    this.lists = new Map(); // seq → the rendered choices message and its choice count (the list grows)
     this.readOnly = false; // a viewer token: watch only (the server refuses sending and picking with 403)
     form.addEventListener("submit", (event) => {
       event.preventDefault();
@@ -33,6 +34,7 @@ export class Chat {
     }
     this.transcript.replaceChildren();
     this.shown = 0;
+    this.lists.clear();
     const session = await api("POST", "/chat/sessions");
     sessionStorage.setItem(SESSION_KEY, session.id);
     this.show(session);
@@ -48,11 +50,26 @@ export class Chat {
 
   async send(text) { return this.call("messages", { text }, text); }
 
+  // llm.choice.ready / llm.choices.ready: the greedy choice comes first, the sampled ones join the list
+  // on offer; the session (GET) has them, so the typed numbers and the list agree.
+  // An event that lands while a message is in flight may be about its answer: look again after it.
+  async joined(payload) {
+    if (this.calling) { this.stale = true; return; }
+    if (!this.session || this.session.request !== payload.request || this.session.state !== "choosing") return;
+    await this.refresh();
+  }
+
+  async refresh() {
+    try { this.show(await api("GET", `/chat/sessions/${encodeURIComponent(this.session.id)}`)); } catch { /* next event */ }
+  }
+
   async pick(number) { return this.call("pick", { choice: number }, String(number)); }
 
   async call(path, body, echo) {
     const busy = this.session.state === "start" ? "generating" : "evaluating";
     this.setBusy(busy, echo);
+    this.calling = true;
+    this.stale = false;
     try {
       this.show(await api("POST", `/chat/sessions/${encodeURIComponent(this.session.id)}/${path}`, body));
       this.input.value = "";
@@ -66,8 +83,10 @@ export class Chat {
         this.show(this.session);
       }
     } finally {
+      this.calling = false;
       this.input.focus();
     }
+    if (this.stale && this.session.state === "choosing") await this.refresh();
   }
 
   setBusy(state, echo) {
@@ -81,8 +100,13 @@ export class Chat {
   show(session) {
     this.session = session;
     for (const message of session.messages) {
-      if (message.seq <= this.shown) continue;
-      this.transcript.append(this.render(message));
+      if (message.seq <= this.shown) {
+        this.regrow(message);
+        continue;
+      }
+      const item = this.render(message);
+      this.transcript.append(item);
+      if (message.kind === "choices") this.lists.set(message.seq, { item, count: message.choices.length, text: message.text });
       this.shown = message.seq;
       if (message.kind === "verdict" && message.execution) this.onVerdict(message.execution);
     }
@@ -96,6 +120,15 @@ export class Chat {
     this.input.placeholder = this.readOnly ? "Watch only: a viewer token cannot send" : PLACEHOLDER[session.state] || "";
     this.transcript.lastElementChild?.scrollIntoView({ block: "end" });
     this.onRender();
+  }
+
+  // A choices message shown before its sampled choices arrived: render it again with them.
+  regrow(message) {
+    const shown = this.lists.get(message.seq);
+    if (!shown || (shown.count === message.choices.length && shown.text === message.text)) return;
+    const item = this.render(message);
+    shown.item.replaceWith(item);
+    this.lists.set(message.seq, { item, count: message.choices.length, text: message.text });
   }
 
   render(message) {

@@ -27,6 +27,7 @@ const chat = new Chat({
 
 const stream = new EventStream((event) => {
   if (event.type === "robot.pose") map.updatePose(event.payload);
+  else if (event.type === "llm.choice.ready" || event.type === "llm.choices.ready") chat.joined(event.payload);
   else activity.handle(event);
 }, (state) => {
   $("connection").dataset.state = state;

@@ -18,10 +18,11 @@ GREETING = 'Tell the robots what to do, for example "drive to the kitchen".'
 QUIT_REPLY = "Back to the start. What should the robots do?"
 
 
-def choose_prompt(count: int) -> str:
-    """The line under the choices."""
+def choose_prompt(count: int, *, more: bool = False) -> str:
+    """The line under the choices (``more``: others are still being generated and will join)."""
     numbers = "1" if count == 1 else f"1 to {count}"
-    return f"Pick a choice: click it or type its number ({numbers}), or type q to go back."
+    coming = " More are on the way; picking now drops them." if more else ""
+    return f"Pick a choice: click it or type its number ({numbers}), or type q to go back.{coming}"
 
 
 def wrong_input_text(text: str, count: int) -> str:

@@ -5,6 +5,11 @@ With a store, each session (state, offered choices, transcript) is kept in the
 only once the change is committed, and :meth:`ChatService.start` brings the
 sessions back (each with a fresh idle timeout). A session a restart caught
 generating or evaluating comes back in ``start``, saying so.
+
+Greedy first: a message gets its answer as soon as the LLM request offers a
+choice (the greedy one); the sampled ones join the session's offer (and the
+transcript's choices message) as they arrive, whenever the session is read.
+Picking before they arrive drops them (the LLM service's rule).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from collections import OrderedDict
 
 from txrobot.services.durable import Durable
 from txrobot.services.exceptions import ServiceError
-from txrobot.services.llm import LLMService, RequestRecord, RequestState
+from txrobot.services.llm import LLMService, RequestRecord, RequestState, UnknownRequest
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.store import Store
 
@@ -100,6 +105,7 @@ class ChatService:
             raise UnknownSession(f"no chat session {session_id!r}", session=session_id)
         session.last_active = self._clock.now()
         self._sessions.move_to_end(session_id)
+        self._follow(session)
         return session
 
     def close(self, session_id: str) -> None:
@@ -145,11 +151,11 @@ class ChatService:
         session.say("user", text, request=record.id)
         self._save(session)  # a restart while generating finds the line and says it was cut off
         try:
-            record = await self.llm.wait(record.id, timeout=self.config.generation_timeout_s)
+            record = await self.llm.wait(record.id, timeout=self.config.generation_timeout_s, first=True)
         except BaseException:  # cancelled (client gone, shutdown): never leave the chat stuck generating
             session.reset("send")
             raise
-        if record.state is RequestState.READY:
+        if record.state is RequestState.READY or record.offering:  # the greedy choice may come alone
             session.offer(record.id, record.choices)
             self._offer_choices(session, record)
             return
@@ -210,12 +216,32 @@ class ChatService:
     def _offer_choices(self, session: ChatSession, record: RequestRecord) -> None:
         session.say(
             "bot",
-            choose_prompt(len(record.choices)),
+            choose_prompt(len(record.choices), more=record.offering),
             MessageKind.CHOICES,
             request=record.id,
-            choices=record.choices,
+            choices=list(record.choices),
             note=retry_note(record),
         )
+
+    def _follow(self, session: ChatSession) -> None:
+        """Let the choices that joined the request since it was offered join the session's offer."""
+        if session.state is not ChatState.CHOOSING or session.request is None:
+            return
+        try:
+            record = self.llm.get(session.request)
+        except UnknownRequest:
+            return
+        offered = [choice.response for choice in session.choices]
+        if [choice.response for choice in record.choices[: len(offered)]] != offered:
+            return  # another offer (a correction turn's): _choose shows it
+        message = session.last(MessageKind.CHOICES, record.id)
+        text = choose_prompt(len(record.choices), more=record.offering)
+        if len(record.choices) == len(offered) and (message is None or message.text == text):
+            return
+        session.choices = list(record.choices)
+        if message is not None:  # the page shows the one list growing
+            message.choices, message.text = list(record.choices), text
+        self._save(session)
 
     def _nothing_to_choose(self, record: RequestRecord) -> str:
         if record.state is RequestState.GENERATING:

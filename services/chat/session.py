@@ -72,6 +72,13 @@ class ChatSession:
         self._transcript.append(message)
         return message
 
+    def last(self, kind: MessageKind, request: str) -> ChatMessage | None:
+        """The newest message of ``kind`` about ``request`` still in the transcript."""
+        for message in reversed(self._transcript):
+            if message.kind is kind and message.request == request:
+                return message
+        return None
+
     def doc(self) -> dict[str, Any]:
         """The session as the store keeps it (JSON); :meth:`from_doc` reads it back."""
         return {

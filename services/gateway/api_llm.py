@@ -175,4 +175,5 @@ def _settings(service: LLMService, body: UserRequest) -> ChoiceSettings:
         guided=base.guided if body.guided is None else body.guided,
         prompt=body.prompt or base.prompt,
         examples=base.examples,
+        greedy_first=base.greedy_first,
     )

@@ -16,7 +16,10 @@ __all__ = ["Attempt", "Execution", "RequestRecord", "RequestState"]
 
 
 class RequestState(StrEnum):
-    """generating → ready | no_choices | failed; ready → evaluating → executed | ready (twin said no)."""
+    """generating → ready | no_choices | failed; ready → evaluating → executed | ready (twin said no).
+
+    generating → evaluating: a choice picked while the rest are still generated (greedy first).
+    """
 
     GENERATING = "generating"
     READY = "ready"
@@ -27,7 +30,12 @@ class RequestState(StrEnum):
 
 
 _ALLOWED = {
-    RequestState.GENERATING: {RequestState.READY, RequestState.NO_CHOICES, RequestState.FAILED},
+    RequestState.GENERATING: {
+        RequestState.READY,
+        RequestState.NO_CHOICES,
+        RequestState.FAILED,
+        RequestState.EVALUATING,  # only while a choice is on offer (RequestRecord.offering)
+    },
     RequestState.READY: {RequestState.EVALUATING},
     RequestState.EVALUATING: {RequestState.EXECUTED, RequestState.READY, RequestState.GENERATING},
 }
@@ -89,7 +97,8 @@ class RequestRecord(BaseModel):
 
     def move(self, target: RequestState, call: str) -> None:
         """Change state, or :class:`InvalidTransition` naming ``call``."""
-        if target not in _ALLOWED.get(self.state, set()):
+        early = self.state is RequestState.GENERATING and target is RequestState.EVALUATING
+        if target not in _ALLOWED.get(self.state, set()) or (early and not self.offering):
             raise InvalidTransition(
                 f"{call}: request {self.id} is {self.state.value}, cannot become {target.value}",
                 request=self.id,
@@ -97,6 +106,16 @@ class RequestRecord(BaseModel):
                 call=call,
             )
         self.state = target
+
+    @property
+    def offering(self) -> bool:
+        """Generating, and the attempt in progress already offers a choice (its greedy one)."""
+        return (
+            self.state is RequestState.GENERATING
+            and bool(self.attempts)
+            and bool(self.attempts[-1].choices)
+            and self.attempts[-1].seconds is None
+        )
 
     @property
     def interrupted(self) -> bool:

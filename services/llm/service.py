@@ -12,6 +12,15 @@ is committed, and :meth:`LLMService.start` brings the records back. A request
 a restart cut off (generating or evaluating) comes back ``failed`` with the
 reason ``"gateway restarted"``.
 
+Greedy first (issue 17): the first attempt's greedy answer is generated alone
+and, once it has passed parsing and the environment checks, joins the
+record's ``choices`` at once (``llm.choice.ready``, one choice with its
+index) while the request is still ``generating``; the sampled answers follow
+in one batch and join as they pass, then ``llm.choices.ready`` ends it. A
+choice may be picked as soon as it is on offer: the answers still being
+generated are then dropped (neither offered nor kept), and the offer is what
+had arrived. Correction turns offer their choices together.
+
 Self-correction: when no answer of a request can run (each failed parsing or
 an environment check, or the twin rejected every choice on offer), the model
 is asked again with the reasons (:mod:`txrobot.llm.correction`), at most
@@ -32,7 +41,7 @@ from typing import Any
 
 from txrobot.llm import BackendError, Environment, translate
 from txrobot.llm.backends import Backend
-from txrobot.llm.choices import ChoiceSet, ChoiceSettings, generate_choices
+from txrobot.llm.choices import ChoiceSet, ChoiceSettings, generate_choices, stream_choices
 from txrobot.llm.correction import FailedAnswer, plain_reasons
 from txrobot.services.durable import Durable
 from txrobot.services.exceptions import InvalidArgument, ServiceError
@@ -81,6 +90,8 @@ class LLMService:
         self.config = config or LLMServiceConfig()
         self._records: OrderedDict[str, RequestRecord] = OrderedDict()
         self._generated: dict[str, asyncio.Event] = {}
+        self._offered: dict[str, asyncio.Event] = {}  # set once a choice is on offer (or generation ended)
+        self._cut: set[str] = set()  # requests picked while their first attempt was still generating
         self._settings: dict[str, ChoiceSettings] = {}  # what each request generates with (for retries)
         self._ids = itertools.count(1)
         self._pending = 0
@@ -126,15 +137,20 @@ class LLMService:
         record = await self.submit(text, settings=settings)
         return await self.wait(record.id)
 
-    async def wait(self, request_id: str, timeout: float | None = None) -> RequestRecord:
-        """The request once it has left ``generating`` (or as it is after ``timeout``)."""
+    async def wait(
+        self, request_id: str, timeout: float | None = None, *, first: bool = False
+    ) -> RequestRecord:
+        """The request once it has left ``generating`` (or as it is after ``timeout``).
+
+        ``first``: already once it offers a choice (the greedy one, while the rest are generated).
+        """
         await self.start()
         record = self.get(request_id)
-        generated = self._generated.get(request_id)
-        if record.state is RequestState.GENERATING and generated is not None:
+        done = (self._offered if first else self._generated).get(request_id)
+        if record.state is RequestState.GENERATING and done is not None:
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(timeout):
-                    await generated.wait()
+                    await done.wait()
         return record
 
     def get(self, request_id: str) -> RequestRecord:
@@ -152,9 +168,15 @@ class LLMService:
         """Evaluate choice ``index`` on the twin and, if it passes, register it."""
         await self.start()
         record = self.get(request_id)
-        if record.state is RequestState.READY and not 0 <= index < len(record.choices):
+        offering = record.state is RequestState.READY or record.offering
+        if offering and not 0 <= index < len(record.choices):
             raise NoSuchChoice(f"request {request_id} has no choice {index}", request=request_id, index=index)
+        early = record.state is RequestState.GENERATING
         record.move(RequestState.EVALUATING, "choose")
+        if early:  # picked while the rest were generated: they are dropped, the offer is what arrived
+            self._cut.add(record.id)
+            record.message = _offered_message(record, "picked before the rest were generated")
+            self._wake_waiters(record)
         execution = Execution(request=request_id, choice=index, attempt=record.attempt)
         record.executions.append(execution)
         try:
@@ -213,6 +235,7 @@ class LLMService:
     def _remember(self, record: RequestRecord) -> None:
         self._records[record.id] = record
         self._generated[record.id] = asyncio.Event()
+        self._offered[record.id] = asyncio.Event()
         self._save(record)
         self._forget_oldest()
 
@@ -220,6 +243,7 @@ class LLMService:
         while len(self._records) > self.config.history:
             old, _ = self._records.popitem(last=False)
             self._generated.pop(old, None)
+            self._offered.pop(old, None)
             self._settings.pop(old, None)
             self._durable.drop(old)
 
@@ -232,6 +256,7 @@ class LLMService:
         try:
             await self._produce(record, settings)
         finally:
+            self._cut.discard(record.id)
             try:
                 await self._durable.commit()  # a waiter answers only once the outcome is committed
             finally:
@@ -241,7 +266,7 @@ class LLMService:
         try:
             attempt, started = self._begin(record, "first", []), _now()
             try:
-                result = await generate_choices(self.backend, record.text, self.environment(), settings)
+                result = await self._stream(record, attempt, settings)
             except (BackendError, ValueError) as exc:
                 self._end(attempt, started, error=str(exc))
                 record.error = str(exc)
@@ -251,12 +276,58 @@ class LLMService:
                 await self._publish("llm.failed", record, error=record.error)
                 return
             self._end(attempt, started, result)
+            if record.id in self._cut:
+                self._save(record)  # picked early: the choice runs; nothing more is offered
+                return
             if not result.choices and self._may_correct(record):
                 result = await self._correct(record, settings, "generation") or result
         finally:
             self._pending -= 1
         record.fill(result)
         await self._announce_choices(record)
+
+    async def _stream(self, record: RequestRecord, attempt: Attempt, settings: ChoiceSettings) -> ChoiceSet:
+        """The first attempt: each choice joins the record as soon as it passed (``llm.choice.ready``).
+
+        A failure after a choice was offered ends the attempt with what was offered; a pick ends
+        it too (the answers of the call in progress are dropped).
+        """
+        result = ChoiceSet(request=record.text)
+        stream = stream_choices(self.backend, record.text, self.environment(), settings)
+        try:
+            async with contextlib.aclosing(stream):
+                async for result in stream:
+                    if record.id in self._cut:
+                        break
+                    await self._offer(record, attempt, result)
+                    if record.id in self._cut:
+                        break
+        except (BackendError, ValueError) as exc:
+            if not attempt.choices:
+                raise
+            attempt.error = f"the language model failed after {len(attempt.choices)} choice(s): {exc}"
+            log.warning("request %s: %s", record.id, attempt.error)
+        del result.choices[len(attempt.choices) :]  # what was not offered is dropped
+        return result
+
+    async def _offer(self, record: RequestRecord, attempt: Attempt, result: ChoiceSet) -> None:
+        """Put the choices of ``result`` the record does not have yet on offer, one event each."""
+        new = [choice.model_copy(deep=True) for choice in result.choices[len(record.choices) :]]
+        if not new:
+            return
+        record.choices.extend(new)
+        attempt.choices = [choice.model_copy(deep=True) for choice in record.choices]  # the attempt on offer
+        record.message = _offered_message(record, "more are being generated")
+        self._save(record)  # kept and announced in the same step
+        for choice in new:
+            await self._publish(
+                "llm.choice.ready",
+                record,
+                index=choice.index,
+                choice=choice.model_dump(mode="json", by_alias=True),
+                attempt=attempt.number,
+            )
+        self._offered[record.id].set()
 
     async def _announce_choices(self, record: RequestRecord) -> None:
         self._save(record)  # kept and announced in the same step
@@ -274,7 +345,7 @@ class LLMService:
         self, attempt: Attempt, started: float, result: ChoiceSet | None = None, *, error: str | None = None
     ) -> None:
         attempt.seconds = round(_now() - started, 3)
-        attempt.error = error
+        attempt.error = error or attempt.error  # a failure after a choice was offered stays told
         if result is not None:
             attempt.choices = [choice.model_copy(deep=True) for choice in result.choices]
             attempt.rejected = [rejected.model_copy() for rejected in result.rejected]
@@ -341,6 +412,7 @@ class LLMService:
         """The twin rejected every choice on offer: a correction turn in place of the choices."""
         record.move(RequestState.GENERATING, "choose")
         self._generated[record.id] = asyncio.Event()  # waiters wait for the new choices
+        self._offered[record.id] = asyncio.Event()
         self._pending += 1
         try:
             settings = self._settings.get(record.id, self.config.choices)
@@ -373,9 +445,12 @@ class LLMService:
         await self._durable.commit()
 
     def _wake_waiters(self, record: RequestRecord) -> None:
-        generated = self._generated.get(record.id)
-        if generated is not None and record.state is not RequestState.GENERATING:
-            generated.set()
+        if record.state is RequestState.GENERATING:
+            return
+        for waiting in (self._generated, self._offered):
+            event = waiting.get(record.id)
+            if event is not None:
+                event.set()
 
     async def _evaluate(self, record: RequestRecord, execution: Execution, plan: Plan) -> bool:
         if self.evaluator is None or not self.config.evaluate or plan.empty:
@@ -399,6 +474,11 @@ class LLMService:
 def _now() -> float:
     """Monotonic seconds (the attempts' durations and the corrections' time bound)."""
     return time.monotonic()
+
+
+def _offered_message(record: RequestRecord, then: str) -> str:
+    """E.g. ``1 choice(s) so far; more are being generated``."""
+    return f"{len(record.choices)} choice(s) so far; {then}"
 
 
 def _twin_failures(record: RequestRecord, attempt: Attempt) -> list[FailedAnswer]:
