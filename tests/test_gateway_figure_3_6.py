@@ -62,6 +62,11 @@ class Watcher:
         ]
 
 
+def without_last_id(message: dict) -> dict:
+    """A ``subscribed`` answer without its ``last_id`` (where a client could resume from)."""
+    return {key: value for key, value in message.items() if key != "last_id"}
+
+
 def drives(loomo) -> list[dict[str, Any]]:
     return [params for kind, params in loomo.log if kind == "LoomoDrive"]
 
@@ -75,7 +80,10 @@ async def test_figure_3_6_over_http_websocket_and_thrift(gateway, thrift_loomo):
         websockets.connect(ws_url, additional_headers=AUTH) as ws,
     ):
         await ws.send(json.dumps({"op": "subscribe", "topics": ["transaction.*", "trigger.*"]}))
-        assert json.loads(await ws.recv()) == {"op": "subscribed", "topics": ["transaction.*", "trigger.*"]}
+        assert without_last_id(json.loads(await ws.recv())) == {
+            "op": "subscribed",
+            "topics": ["transaction.*", "trigger.*"],
+        }
         watcher = Watcher(ws)
         try:
             await _run_scenario(client, watcher, link, loomo)

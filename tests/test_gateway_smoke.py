@@ -12,11 +12,19 @@ from conftest import TOKEN
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
+def without_last_id(message: dict) -> dict:
+    """A ``subscribed`` answer without its ``last_id`` (where a client could resume from)."""
+    return {key: value for key, value in message.items() if key != "last_id"}
+
+
 async def test_a_transaction_runs_on_a_thrift_robot_and_events_reach_the_websocket(gateway, thrift_loomo):
     await thrift_loomo("loomo-1")
     ws_url = gateway.url.replace("http", "ws") + f"/ws?token={TOKEN}&topics=transaction.*"
     async with httpx.AsyncClient(base_url=gateway.url) as client, websockets.connect(ws_url) as ws:
-        assert json.loads(await ws.recv()) == {"op": "subscribed", "topics": ["transaction.*"]}
+        assert without_last_id(json.loads(await ws.recv())) == {
+            "op": "subscribed",
+            "topics": ["transaction.*"],
+        }
         body = {"task_lists": [{"tasks": [{"kind": "LoomoDrive", "parameters": {"location": "kitchen"}}]}]}
         response = await client.post("/transactions", json=body, headers=AUTH)
         assert response.status_code == 201

@@ -21,6 +21,11 @@ from conftest import TOKEN, eventually
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
+def without_last_id(message: dict) -> dict:
+    """A ``subscribed`` answer without its ``last_id`` (where a client could resume from)."""
+    return {key: value for key, value in message.items() if key != "last_id"}
+
+
 def ws_url(gateway, query: str = "") -> str:
     return gateway.url.replace("http", "ws", 1) + "/ws" + (f"?{query}" if query else "")
 
@@ -57,7 +62,7 @@ async def test_100_concurrent_subscribers_each_receive_every_event_in_order(plan
     sockets = await asyncio.gather(*(websockets.connect(url) for _ in range(clients)))
     try:
         for ws in sockets:
-            assert await recv(ws) == {"op": "subscribed", "topics": ["Topic"]}
+            assert without_last_id(await recv(ws)) == {"op": "subscribed", "topics": ["Topic"]}
 
         async def collect(ws) -> list[dict[str, Any]]:
             events = []
@@ -146,7 +151,10 @@ async def test_subscribe_unsubscribe_resubscribe_gets_exactly_the_right_events(p
 async def test_patterns_and_the_topics_query_parameter(plane, gateway):
     query = f"token={TOKEN}&topics=transaction.*,trigger.**"
     async with websockets.connect(ws_url(gateway, query)) as ws:
-        assert await recv(ws) == {"op": "subscribed", "topics": ["transaction.*", "trigger.**"]}
+        assert without_last_id(await recv(ws)) == {
+            "op": "subscribed",
+            "topics": ["transaction.*", "trigger.**"],
+        }
         await plane.transactions.register(
             {"task_lists": [{"tasks": [{"kind": "Wait", "parameters": {"seconds": 0}}]}]}
         )
@@ -194,7 +202,7 @@ async def test_bad_messages_get_an_error_and_the_connection_stays_usable(plane, 
     system = plane.bus.subscribe("transaction.**", maxsize=100, owner=None)
     try:
         async with websockets.connect(ws_url(gateway, f"token={TOKEN}&topics=Topic")) as ws:
-            assert await recv(ws) == {"op": "subscribed", "topics": ["Topic"]}
+            assert without_last_id(await recv(ws)) == {"op": "subscribed", "topics": ["Topic"]}
             for text, words in BAD_MESSAGES:
                 await ws.send(text)
                 answer = await recv(ws)
@@ -366,7 +374,7 @@ async def test_a_slow_client_is_closed_with_1013_while_a_fast_one_gets_everythin
     slow = await StalledClient.connect(url, gateway.port)
     fast = await websockets.connect(url, max_size=None)
     try:
-        assert await recv(fast) == {"op": "subscribed", "topics": ["Topic"]}
+        assert without_last_id(await recv(fast)) == {"op": "subscribed", "topics": ["Topic"]}
         assert plane.bus.subscription_count == baseline + 2
         received: list[int] = []
 

@@ -52,6 +52,11 @@ export class EventStream {
   }
 
   receive(data) {
+    // Before any event: resume from where the subscription started, not from nothing.
+    if (data.op === "subscribed" && this.lastId === null && typeof data.last_id === "number") {
+      this.lastId = data.last_id;
+      return;
+    }
     if (data.op === "error" && data.expired) {
       this.onNote(`Some events were lost while disconnected: ${data.message}`);
       return;

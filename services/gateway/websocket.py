@@ -9,7 +9,8 @@ Messages are JSON objects with an ``op``:
 
 client → server
     ``{"op": "subscribe", "topics": [...]}``, ``{"op": "unsubscribe", "topics": [...]}``
-    (answered with ``{"op": "subscribed", "topics": [every current pattern]}``),
+    (answered with ``{"op": "subscribed", "topics": [every current pattern], "last_id": N}``: every
+    event delivered after it has an id above ``N``, so ``after=N`` resumes from there),
     ``{"op": "publish", "type": T, "payload": {...}}`` (answered ``{"op": "published", "seq": N}``),
     ``{"op": "ping"}`` (answered ``{"op": "pong"}``).
 server → client
@@ -133,7 +134,10 @@ class _Connection:
         if self._after is not None and self._through is None and self.log is not None:
             self._through = self.log.last_id  # before any await: later events reach self.sub
         self.topics = wanted
-        await self.ws.send_json({"op": "subscribed", "topics": self.topics})
+        answer: dict[str, Any] = {"op": "subscribed", "topics": self.topics}
+        if self.log is not None:  # every later event has a higher id: where a client can resume from
+            answer["last_id"] = self.log.last_id
+        await self.ws.send_json(answer)
 
     async def _send_events(self) -> None:
         try:
