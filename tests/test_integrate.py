@@ -97,3 +97,57 @@ def test_the_cli_checks_its_options(tmp_path, capsys):
     assert "needs --model and --base-url" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["integrate", "--skip", "nonsense", "--out", str(tmp_path)])
+
+
+def test_items_are_spread_over_every_subcategory():
+    from txrobot.llm.runner.integrate import spread_ids
+
+    subcategories = {item.subcategory for item in ITEMS}
+    chosen = spread_ids(len(subcategories))
+    by_id = {item.id: item for item in ITEMS}
+    assert {by_id[i].subcategory for i in chosen} == subcategories
+    assert list(chosen) == [item.id for item in ITEMS if item.id in set(chosen)]  # the set's order
+    assert len(spread_ids(2 * len(subcategories))) == 2 * len(subcategories)
+    assert set(spread_ids(10_000)) == set(by_id)
+
+
+async def test_a_given_adapter_is_evaluated_instead_of_a_rank_study(tmp_path):
+    adapter = tmp_path / "my-adapter"
+    adapter.mkdir()
+    seen: list[str | None] = []
+
+    def backend(config):
+        seen.append(config.adapter)
+        return FakeServerModel()
+
+    local = IntegrateSettings(out=tmp_path / "run", backend="local", quick=True, adapter=adapter)
+    state = await run_integration(
+        local, make_backend=backend, train=_no_training, say=lambda _: None,
+    )  # fmt: skip
+    lora = state["steps"]["lora"]
+    assert lora["status"] == "done" and "--adapter" in lora["message"]
+    assert lora["summary"]["adapter"] == str(adapter) and lora["summary"]["rank"] is None
+    assert str(adapter) in seen
+    assert "No rank study in this run" in (tmp_path / "run" / "report.md").read_text()
+
+
+def _no_training(config):
+    raise AssertionError("a given adapter is not trained again")
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        pytest.param({"adapter": Path("/nonexistent/adapter")}, "is not a folder", id="missing-adapter"),
+        pytest.param(
+            {"adapter": Path("."), "backend": "openai", "model": "m", "base_url": "http://x/v1"},
+            "local model only",
+            id="adapter-on-a-server",
+        ),
+        pytest.param({"sample_runs": 1}, "sample_runs must be at least 2", id="one-sample-run"),
+        pytest.param({"items": 0}, "items must be at least 1", id="no-items"),
+    ],
+)
+def test_bad_settings_are_refused(tmp_path, options, message):
+    with pytest.raises(ValueError, match=message):
+        IntegrateSettings(out=tmp_path, **options)

@@ -39,7 +39,18 @@ def add_integrate_command(commands: argparse._SubParsersAction) -> None:
         "--runs", type=_positive, default=None,
         help="runs per LoRA rank and per temperature (default 7 per rank; the sample-size estimate)",
     )  # fmt: skip
-    parser.add_argument("--items", type=_positive, default=None, help="at most N items per evaluation")
+    parser.add_argument(
+        "--items", type=_positive, default=None,
+        help="at most N items per evaluation, spread over the subcategories (default all 133)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--adapter", default=None,
+        help="local: a LoRA adapter folder trained before; the lora step evaluates it (no rank study)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--sample-runs", type=_positive, default=None,
+        help="runs of the temperature study's sample-size estimate (default 50, as the thesis)",
+    )  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="every step on three items, tiny studies (CI)")
     parser.add_argument("--skip", action="append", default=[], choices=_STEPS, help="leave out a step")
     parser.add_argument("--batch", type=_positive, default=8, help="prompts per backend call (default 8)")
@@ -75,7 +86,9 @@ def run_integrate_command(args: argparse.Namespace) -> int:
     try:
         settings = IntegrateSettings(
             out=Path(args.out), backend=args.backend, model=args.model, base_url=args.base_url,
-            engine=args.engine, runs=args.runs, items=args.items, quick=args.quick, skip=tuple(args.skip),
+            engine=args.engine, runs=args.runs, items=args.items, quick=args.quick,
+            adapter=None if args.adapter is None else Path(args.adapter), sample_runs=args.sample_runs,
+            skip=tuple(args.skip),
             batch=args.batch, max_tokens=args.max_tokens,
             extra={"command": shlex.join(["txrobot", *sys.argv[1:]])},
         )  # fmt: skip

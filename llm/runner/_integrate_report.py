@@ -80,9 +80,7 @@ def _comparison(document: Document, results: dict[str, dict[str, Any]]) -> None:
         rows.append(["few-shot (best set)", _f(fewshot["basic"]), _f(fewshot["total"]), "-", "-"])
     lora = results.get("lora", {}).get("summary", {})
     if lora:
-        rows.append(
-            [f"LoRA (rank {lora['rank']}) + examples", _f(lora["basic"]), _f(lora["total"]), "-", "-"]
-        )
+        rows.append([_lora_row(lora), _f(lora["basic"]), _f(lora["total"]), "-", "-"])
     temperature = results.get("temperature", {}).get("summary", {})
     if temperature:
         rows.append(
@@ -134,12 +132,26 @@ def _fewshot(document: Document, out: Path, outcome: dict[str, Any]) -> None:
     )
 
 
+def _lora_row(lora: dict[str, Any]) -> str:
+    if lora.get("rank") is None:
+        return f"LoRA (adapter {Path(lora['adapter']).name}) + examples"
+    return f"LoRA (rank {lora['rank']}) + examples"
+
+
 def _lora(document: Document, outcome: dict[str, Any]) -> None:
     document.heading("LoRA fine-tuning and the rank study (§5.2.2)")
     if outcome.get("status") != "done":
         document.text(outcome.get("message") or "not run")
         return
-    analysis, summary = outcome["analysis"], outcome["summary"]
+    summary = outcome["summary"]
+    if "analysis" not in outcome:  # --adapter: an adapter trained before, no rank study here
+        document.text(
+            f"No rank study in this run: the adapter given with --adapter ({summary['adapter']}) was "
+            f"evaluated with the chosen prompt and examples: total {_f(summary['total'])}, "
+            f"basic {_f(summary['basic'])}."
+        )
+        return
+    analysis = outcome["analysis"]
     rows = [["rank", "runs", "mean score"]]
     rows += [[rank, str(analysis["runs"][rank]), f"{mean:.3f}"] for rank, mean in analysis["means"].items()]
     document.table(rows)

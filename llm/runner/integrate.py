@@ -38,7 +38,9 @@ from .report import write_report
 from .results import ResultFile
 from .runner import run_evaluation
 
-__all__ = ["STATE_FILE", "STEPS", "THESIS", "IntegrateSettings", "quick_ids", "run_integration"]
+__all__ = [
+    "STATE_FILE", "STEPS", "THESIS", "IntegrateSettings", "quick_ids", "run_integration", "spread_ids",
+]  # fmt: skip
 
 STATE_FILE = "integrate.json"
 STEPS = ("baseline", "fewshot", "lora", "temperature", "self_correction")
@@ -69,7 +71,13 @@ class IntegrateSettings:
     runs: int | None = None
     """Runs per LoRA rank and per temperature (None: 7 per rank, the sample-size estimate per temperature)."""
     items: int | None = None
-    """At most this many evaluation items per evaluation (None: all 133; quick: three)."""
+    """At most this many evaluation items per evaluation, spread over the subcategories in turn
+    (None: all 133; quick: three)."""
+    adapter: Path | None = None
+    """A LoRA adapter trained before: the ``lora`` step evaluates it with what was chosen instead of
+    running the rank study (local models only)."""
+    sample_runs: int | None = None
+    """Runs of the temperature study's sample-size estimate (None: the thesis' 50; quick: 2)."""
     quick: bool = False
     """Every step on a few items with tiny studies (CI)."""
     skip: tuple[str, ...] = ()
@@ -85,6 +93,14 @@ class IntegrateSettings:
         unknown = [s for s in self.skip if s not in STEPS]
         if unknown:
             raise ValueError(f"unknown step(s) {', '.join(unknown)}; steps: {', '.join(STEPS)}")
+        if self.items is not None and self.items < 1:
+            raise ValueError(f"items must be at least 1, got {self.items}")
+        if self.sample_runs is not None and self.sample_runs < 2:
+            raise ValueError(f"sample_runs must be at least 2, got {self.sample_runs}")
+        if self.adapter is not None and self.backend != "local":
+            raise ValueError("an adapter applies to a local model only (backend local)")
+        if self.adapter is not None and not Path(self.adapter).is_dir():
+            raise ValueError(f"adapter {str(self.adapter)!r} is not a folder")
 
     def identity(self) -> dict[str, Any]:
         """What must match for a rerun to resume."""
@@ -95,6 +111,8 @@ class IntegrateSettings:
             "engine": self.engine,
             "runs": self.runs,
             "items": self.items,
+            "adapter": None if self.adapter is None else str(self.adapter),
+            "sample_runs": self.sample_runs,
             "quick": self.quick,
             "max_tokens": self.max_tokens,
         }
@@ -114,9 +132,24 @@ class IntegrateSettings:
         }
         if self.quick and self.items is None:
             options["ids"] = quick_ids()
-        else:
-            options["limit"] = self.items
+        elif self.items is not None:
+            options["ids"] = spread_ids(self.items)
         return RunConfig(output=output, **{**options, **fields})
+
+
+def spread_ids(count: int) -> tuple[str, ...]:
+    """``count`` items taken from each subcategory in turn, in the set's order (all of a small
+    subcategory before a larger one runs out), so a reduced run still covers every category."""
+    queues: dict[str, list[str]] = {}
+    for item in load_evaluation_set():
+        queues.setdefault(item.subcategory, []).append(item.id)
+    chosen: list[str] = []
+    while len(chosen) < count and any(queues.values()):
+        for ids in queues.values():
+            if ids and len(chosen) < count:
+                chosen.append(ids.pop(0))
+    order = {item.id: n for n, item in enumerate(load_evaluation_set())}
+    return tuple(sorted(chosen, key=order.__getitem__))
 
 
 def quick_ids() -> tuple[str, ...]:
@@ -246,6 +279,8 @@ async def _lora(context: _Context) -> dict[str, Any]:
     from ..training.study import StudySettings, analyse, mean_score, run_study, write_figures
 
     folder = settings.out / "lora"
+    if settings.adapter is not None:
+        return await _given_adapter(context, Path(settings.adapter))
     study = StudySettings(
         ranks=(8, 16) if settings.quick else (8, 16, 32), runs=settings.runs or (2 if settings.quick else 7)
     )
@@ -285,6 +320,30 @@ async def _lora(context: _Context) -> dict[str, Any]:
     return {"status": "done", "summary": summary, "analysis": analysis}
 
 
+async def _given_adapter(context: _Context, adapter: Path) -> dict[str, Any]:
+    """The ``lora`` step with an adapter trained before: evaluated with what was chosen, no study."""
+    chosen = context.chosen()
+    final = await context.evaluate(
+        context.settings.run_config(
+            context.settings.out / "lora" / "finetuned.json",
+            prompt=chosen["prompt"],
+            adapter=str(adapter),
+            fewshot=chosen["fewshot"],
+        )
+    )
+    figures = _figures_of(final)
+    before = context.results.get("fewshot", {}).get("summary", {}).get("total")
+    summary = {
+        "adapter": str(adapter),
+        "rank": None,
+        "means": {},
+        "helps": before is None or figures["total"] > before,
+        **figures,
+    }
+    message = f"lora: the given adapter {adapter.name} evaluated (no rank study: --adapter)"
+    return {"status": "done", "summary": summary, "message": message}
+
+
 def _run_sync(coroutine: Any) -> Any:
     import asyncio
 
@@ -318,7 +377,8 @@ async def _temperature(context: _Context) -> dict[str, Any]:
     folder = settings.out / "temperature"
     base = settings.run_config(folder / "unused.json", **chosen)
     study = TemperatureSettings(
-        sample_runs=2 if settings.quick else 50, runs=settings.runs or (2 if settings.quick else None)
+        sample_runs=settings.sample_runs or (2 if settings.quick else 50),
+        runs=settings.runs or (2 if settings.quick else None),
     )
     backend = context.make_backend(base)
     try:

@@ -16,6 +16,7 @@ from txrobot.shared.models import Event, Resource, Robot, Transaction, Transacti
 
 from .events import EventStream, connect_reason
 from .exceptions import (
+    ApiError,
     AuthError,
     ConnectionFailed,
     EventStreamClosed,
@@ -187,11 +188,20 @@ class TxRobotClient:
                         return await self._wait_by_events(transaction_id, seen)
                 return await self._wait_by_polling(transaction_id, poll_interval, seen)
         except TimeoutError:
-            last = seen[-1] if seen else None
+            last = seen[-1] if seen else await self._last_state(transaction_id)
             state = f"still {last.state.value}" if last is not None else "not ended"
             raise WaitTimeout(
                 f"transaction {transaction_id!r} {state} after {timeout} s", transaction=last
             ) from None
+
+    async def _last_state(self, transaction_id: str) -> Transaction | None:
+        # The wait can end before its first read came back (a slow event
+        # stream handshake under load); one bounded read still gives the
+        # caller the state the transaction was left in.
+        with contextlib.suppress(TimeoutError, ApiError):
+            async with asyncio.timeout(5.0):
+                return await self.transaction(transaction_id)
+        return None
 
     async def _wait_by_events(self, transaction_id: str, seen: list[Transaction]) -> Transaction:
         async with self.events(["transaction.*"]) as stream:
