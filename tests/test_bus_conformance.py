@@ -287,6 +287,98 @@ async def test_a_pattern_kept_across_a_change_loses_nothing(bus):
     assert [sub.get_nowait().type for _ in range(sub.qsize())] == ["k", "k", "y"]
 
 
+# -- queue groups --------------------------------------------------------------------
+
+
+def drain(sub) -> list[int]:
+    """The ``i`` of every event queued on ``sub`` (taken off the queue)."""
+    return [sub.get_nowait().payload["i"] for _ in range(sub.qsize())]
+
+
+async def test_a_group_gets_each_event_once_spread_across_its_members(bus):
+    members = [bus.subscribe("job.*", group="workers") for _ in range(3)]
+    for i in range(60):
+        await bus.publish(f"job.{i % 2}", {"i": i})
+    await settle(bus)
+    shares = [drain(member) for member in members]
+    assert sorted(i for share in shares for i in share) == list(range(60))
+    assert all(share for share in shares)  # every member took part
+    assert all(share == sorted(share) for share in shares)  # each in publication order
+
+
+async def test_ungrouped_and_other_groups_still_get_everything(bus):
+    plain = bus.subscribe("job.*")
+    first = [bus.subscribe("job.*", group="a") for _ in range(2)]
+    second = bus.subscribe("job.new", group="b")
+    for i in range(10):
+        await bus.publish("job.new", {"i": i})
+    await settle(bus)
+    assert drain(plain) == drain(second) == list(range(10))
+    assert sorted(drain(first[0]) + drain(first[1])) == list(range(10))
+
+
+async def test_a_closed_members_share_goes_to_the_others(bus):
+    leaving, staying = bus.subscribe("job", group="g"), bus.subscribe("job", group="g")
+    await bus.publish("job", {"i": 0})
+    await settle(bus)  # over NATS, an event still on its way to a closed member is lost with it
+    leaving.close()
+    for i in range(1, 11):
+        await bus.publish("job", {"i": i})
+    await settle(bus)
+    left, stayed = drain(leaving), drain(staying)
+    assert left in ([], [0])  # what it had before closing stays readable
+    assert sorted(left + stayed) == list(range(11))
+    assert count(bus) == 1
+
+
+async def test_a_member_with_several_patterns_gets_an_event_once(bus):
+    member = bus.subscribe(["job.*", "job.a", "job.**"], group="g")
+    for i, topic in enumerate(("job.a", "job.b", "job", "other")):
+        await bus.publish(topic, {"i": i})
+    await settle(bus)
+    assert drain(member) == [0, 1, 2]
+
+
+async def test_a_member_that_changes_its_patterns_stays_in_its_group(bus):
+    moving, staying = bus.subscribe("a", group="g"), bus.subscribe(["a", "b"], group="g")
+    moving.set_patterns(("b", "c"))
+    for i, topic in enumerate(("a", "a", "c", "c")):
+        await bus.publish(topic, {"i": i})
+    await settle(bus)
+    assert (drain(moving), drain(staying)) == ([2, 3], [0, 1])
+    for i in range(4, 24):
+        await bus.publish("b", {"i": i})  # both take "b": shared
+    await settle(bus)
+    shares = [drain(moving), drain(staying)]
+    assert sorted(shares[0] + shares[1]) == list(range(4, 24)) and all(shares)
+
+
+@pytest.mark.parametrize("group", ["", "has space", "a.b", "x" * 65, 7])
+async def test_a_group_name_is_one_plain_segment(bus, group):
+    with pytest.raises(ValueError, match="queue group name"):
+        bus.subscribe("job", group=group, owner=None)
+    assert count(bus) == 0
+
+
+async def test_requests_to_a_group_are_load_balanced(bus):
+    served: dict[str, int] = {}
+
+    async def worker(name: str) -> None:
+        async for request in bus.subscribe("svc.work", group="svc"):
+            served[name] = served.get(name, 0) + 1
+            await bus.reply(request, {"by": name, "n": request.payload["n"]})
+
+    workers = [asyncio.create_task(worker(f"w{k}")) for k in range(2)]
+    await asyncio.sleep(0)  # both have subscribed
+    await settle(bus)
+    replies = [await bus.request("svc.work", {"n": n}, timeout=5) for n in range(20)]
+    for task in workers:
+        task.cancel()
+    await asyncio.gather(*workers, return_exceptions=True)
+    assert [r.payload["n"] for r in replies] == list(range(20))  # each answered once
+    assert sum(served.values()) == 20 and len(served) == 2
+
+
 # -- choosing a backend ------------------------------------------------------------
 
 
@@ -354,6 +446,28 @@ async def test_request_reply_across_connections(nats_server):
     finally:
         await client.close()
         await server.close()
+
+
+async def test_a_group_spans_connections(nats_server):
+    prefix = _prefix()
+    buses = [await NatsBus.connect(nats_server, prefix=prefix) for _ in range(3)]
+    publisher, *workers = buses
+    try:
+        members = [bus.subscribe("job", group="g") for bus in workers]
+        watcher = workers[0].subscribe("job")
+        for bus in workers:
+            await bus.flush()
+        for i in range(40):
+            await publisher.publish("job", {"i": i})
+        await publisher.flush()
+        for bus in workers:
+            await bus.flush()
+        shares = [drain(member) for member in members]
+        assert sorted(shares[0] + shares[1]) == list(range(40)) and all(shares)
+        assert drain(watcher) == list(range(40))
+    finally:
+        for bus in buses:
+            await bus.close()
 
 
 async def test_different_prefixes_do_not_meet(nats_server):

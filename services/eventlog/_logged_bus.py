@@ -45,13 +45,14 @@ class LoggedBus(Bus):
         maxsize: int = DEFAULT_QUEUE_SIZE,
         overflow: Overflow = Overflow.DROP_OLDEST,
         owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
+        group: str | None = None,
     ) -> Subscription:
         if owner is _OWNER_DEFAULT:  # the caller's task, as the inner bus would take it
             try:
                 owner = asyncio.current_task()
             except RuntimeError:
                 owner = None
-        return self.inner.subscribe(pattern, maxsize=maxsize, overflow=overflow, owner=owner)
+        return self.inner.subscribe(pattern, maxsize=maxsize, overflow=overflow, owner=owner, group=group)
 
     async def close(self) -> None:
         await self.inner.close()

@@ -36,6 +36,13 @@ def validate_pattern(pattern: str) -> str:
     return pattern
 
 
+def validate_group(group: str | None) -> str | None:
+    """``group`` if it is ``None`` or a valid queue group name (one segment), else :class:`ValueError`."""
+    if group is not None and (not isinstance(group, str) or len(group) > 64 or not _SEGMENT.match(group)):
+        raise ValueError(f"a queue group name is up to 64 letters, digits, '_' and '-', got {group!r}")
+    return group
+
+
 def _segments(text: str, what: str) -> list[str]:
     if not isinstance(text, str) or not text:
         raise InvalidTopic(f"a {what} must be a non-empty string, got {text!r}", topic=text)

@@ -2,6 +2,9 @@
 
 The API is deliberately small: :meth:`Bus.publish`, :meth:`Bus.subscribe`,
 and request/reply on top of them (:meth:`Bus.request`, :meth:`Bus.reply`).
+Subscriptions may form queue groups (``subscribe(..., group="name")``): each
+event goes to one member of each group, so N workers share the work; requests
+to a group's topic are load-balanced RPC.
 The in-process backend is :class:`~txrobot.shared.bus.InProcessBus`; a
 network broker backend for deployments across hosts implements the same base.
 """
@@ -47,10 +50,17 @@ class Bus(ABC):
         maxsize: int = DEFAULT_QUEUE_SIZE,
         overflow: Overflow = Overflow.DROP_OLDEST,
         owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
+        group: str | None = None,
     ) -> Subscription:
         """A new subscription to ``pattern`` (or several; wildcards ``*`` and ``**``).
 
         An event matching several of its patterns is delivered once.
+
+        With a ``group`` name (letters, digits, ``_``, ``-``; else
+        :class:`ValueError`), each event is delivered to exactly one of the
+        open subscriptions of that group that match it (the group's members
+        share the events); subscriptions of other groups and those without a
+        group still get it. A closed member's share goes to the others.
 
         It is closed when ``owner`` finishes or is cancelled; ``owner``
         defaults to the calling task, and ``None`` ties it to no task.

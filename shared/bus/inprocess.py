@@ -1,4 +1,8 @@
-"""The in-process bus backend: asyncio, no copies, no I/O."""
+"""The in-process bus backend: asyncio, no copies, no I/O.
+
+A queue group's members take turns: each event goes to the next of the
+group's open subscriptions that match it (round-robin, one turn counter per group).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +14,7 @@ from typing import Any
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Event
 
-from ._topics import is_wildcard, matches, validate_pattern, validate_topic
+from ._topics import is_wildcard, matches, validate_group, validate_pattern, validate_topic
 from .base import _OWNER_DEFAULT, DEFAULT_QUEUE_SIZE, Bus
 from .exceptions import BusClosed, InvalidTopic
 from .subscription import Overflow, Subscription
@@ -30,7 +34,8 @@ class InProcessBus(Bus):
         self._clock = clock or MonotonicClock()
         self._exact: dict[str, set[Subscription]] = {}
         self._wildcard: set[Subscription] = set()
-        self._routes: dict[str, tuple[Subscription, ...]] = {}
+        self._routes: dict[str, tuple[Subscription | _GroupRoute, ...]] = {}
+        self._turns: dict[str, itertools.count[int]] = {}
         self._seq = itertools.count(1)
         self._closed = False
 
@@ -78,12 +83,18 @@ class InProcessBus(Bus):
         maxsize: int = DEFAULT_QUEUE_SIZE,
         overflow: Overflow = Overflow.DROP_OLDEST,
         owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
+        group: str | None = None,
     ) -> Subscription:
         if self._closed:
             raise BusClosed("the bus is closed", topic=str(pattern))
         patterns = _patterns(pattern)
         subscription = Subscription(
-            patterns, maxsize=maxsize, overflow=overflow, on_close=self._remove, on_change=self._repattern
+            patterns,
+            maxsize=maxsize,
+            overflow=overflow,
+            on_close=self._remove,
+            on_change=self._repattern,
+            group=validate_group(group),
         )
         self._index(subscription)
         if owner is _OWNER_DEFAULT:
@@ -113,13 +124,28 @@ class InProcessBus(Bus):
         for subscription in {*self._wildcard, *itertools.chain.from_iterable(self._exact.values())}:
             subscription.close()
 
-    def _route(self, topic: str) -> tuple[Subscription, ...]:
+    def _route(self, topic: str) -> tuple[Subscription | _GroupRoute, ...]:
         wild = (s for s in self._wildcard if any(matches(p, topic) for p in s.patterns))
-        route = tuple(dict.fromkeys([*self._exact.get(topic, ()), *wild]))
+        matching = dict.fromkeys([*self._exact.get(topic, ()), *wild])
+        groups: dict[str, list[Subscription]] = {}
+        for subscription in matching:
+            if subscription.group is not None:
+                groups.setdefault(subscription.group, []).append(subscription)
+        route = (
+            *(s for s in matching if s.group is None),
+            *(_GroupRoute(tuple(members), self._turn(group)) for group, members in groups.items()),
+        )
         if len(self._routes) > 10_000:  # bound the cache against unbounded topic spaces
             self._routes.clear()
         self._routes[topic] = route
         return route
+
+    def _turn(self, group: str) -> itertools.count[int]:
+        # kept across route rebuilds, so members joining or leaving do not restart the turns
+        turn = self._turns.get(group)
+        if turn is None:
+            turn = self._turns[group] = itertools.count()
+        return turn
 
     def _remove(self, subscription: Subscription) -> None:
         self._wildcard.discard(subscription)
@@ -130,6 +156,19 @@ class InProcessBus(Bus):
                 if not subscribers:
                     del self._exact[p]
         self._routes.clear()
+
+
+class _GroupRoute:
+    """A queue group's members that match one topic: each event goes to the next in turn."""
+
+    __slots__ = ("members", "turn")
+
+    def __init__(self, members: tuple[Subscription, ...], turn: itertools.count[int]) -> None:
+        self.members = members
+        self.turn = turn
+
+    def deliver(self, event: Event) -> None:
+        self.members[next(self.turn) % len(self.members)].deliver(event)
 
 
 def _patterns(pattern: str | Sequence[str]) -> tuple[str, ...]:

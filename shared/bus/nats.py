@@ -13,6 +13,12 @@ the same bus (``publish`` first waits for subscriptions still being set up),
 so a subscription gets every event this bus publishes after ``subscribe``
 returned. Events of other connections reach it once the server has the SUB:
 ``await bus.flush()`` after subscribing makes sure of that.
+
+Queue groups are NATS queue subscriptions: each subscription of a group has
+NATS subscriptions of its own (one per subject, the group name as the queue),
+and the server hands each event to one member of the group, across all
+connections and all of the group's subjects. A member closed while the server
+had already routed events to it loses those (a request among them times out).
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from nats.js import api as js_api
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Event
 
-from ._topics import validate_topic
+from ._topics import validate_group, validate_topic
 from .base import _OWNER_DEFAULT, DEFAULT_QUEUE_SIZE, Bus
 from .exceptions import BusClosed, BusError, InvalidTopic, RequestTimeout
 from .inprocess import _current_task, _patterns
@@ -119,9 +125,11 @@ class _Interest:
     which can reorder events between two patterns of one subscription).
     """
 
-    def __init__(self, bus: NatsBus, subject: str) -> None:
+    def __init__(self, bus: NatsBus, subject: str, queue: str = "") -> None:
         self.bus = bus
         self.subject = subject
+        self.queue = queue
+        """The queue group (``""``: none): one grouped subscription's own interest."""
         self.subscribers: dict[Subscription, None] = {}
         self.ready: asyncio.Task[Any] | None = None
 
@@ -157,6 +165,7 @@ class NatsBus(Bus):
         self._clock = clock or MonotonicClock()
         self._seq = itertools.count(1)
         self._interests: dict[str, _Interest] = {}
+        self._grouped: dict[Subscription, dict[str, _Interest]] = {}
         self._subjects_of: dict[Subscription, tuple[str, ...]] = {}
         self._pending: set[asyncio.Task[Any]] = set()
         self._durables: dict[Subscription, asyncio.Task[None]] = {}
@@ -312,12 +321,18 @@ class NatsBus(Bus):
         maxsize: int = DEFAULT_QUEUE_SIZE,
         overflow: Overflow = Overflow.DROP_OLDEST,
         owner: asyncio.Task[Any] | None = _OWNER_DEFAULT,
+        group: str | None = None,
     ) -> Subscription:
         if self._closed:
             raise BusClosed("the bus is closed", topic=str(pattern))
         patterns = _patterns(pattern)
         subscription = Subscription(
-            patterns, maxsize=maxsize, overflow=overflow, on_close=self._remove, on_change=self._repattern
+            patterns,
+            maxsize=maxsize,
+            overflow=overflow,
+            on_close=self._remove,
+            on_change=self._repattern,
+            group=validate_group(group),
         )
         self._attach(subscription, self._map.subjects_of(patterns))
         _tie_to_owner(subscription, owner)
@@ -411,24 +426,42 @@ class NatsBus(Bus):
 
     def _attach(self, subscription: Subscription, subjects: tuple[str, ...]) -> None:
         self._subjects_of[subscription] = subjects
+        if subscription.group is not None:  # NATS picks the member: each has subscriptions of its own
+            own = self._grouped.setdefault(subscription, {})
+            for subject in subjects:
+                if subject not in own:
+                    own[subject] = self._interest(subject, subscription.group)
+                    own[subject].subscribers[subscription] = None
+            return
         for subject in subjects:
             interest = self._interests.get(subject)
             if interest is None:
-                interest = self._interests[subject] = _Interest(self, subject)
-                interest.ready = self._track(self._nc.subscribe(subject, future=interest))  # type: ignore[arg-type]
+                interest = self._interests[subject] = self._interest(subject)
             interest.subscribers[subscription] = None
+
+    def _interest(self, subject: str, queue: str = "") -> _Interest:
+        interest = _Interest(self, subject, queue)
+        interest.ready = self._track(self._nc.subscribe(subject, queue=queue, future=interest))  # type: ignore[arg-type]
+        return interest
 
     def _remove(self, subscription: Subscription) -> None:
         for subject in self._subjects_of.pop(subscription, ()):
             self._leave(subscription, subject)
 
     def _leave(self, subscription: Subscription, subject: str) -> None:
-        interest = self._interests[subject]
-        interest.subscribers.pop(subscription, None)
-        if not interest.subscribers:
+        if subscription.group is not None:
+            own = self._grouped[subscription]
+            interest = own.pop(subject)
+            if not own:
+                del self._grouped[subscription]
+        else:
+            interest = self._interests[subject]
+            interest.subscribers.pop(subscription, None)
+            if interest.subscribers:
+                return
             del self._interests[subject]
-            if not self._closed:  # on close, draining the connection unsubscribes everything
-                self._track(_unsubscribe(interest))
+        if not self._closed:  # on close, draining the connection unsubscribes everything
+            self._track(_unsubscribe(interest))
 
     def _repattern(self, subscription: Subscription, patterns: Sequence[str]) -> None:
         checked = _patterns(patterns)
@@ -447,6 +480,10 @@ class NatsBus(Bus):
         if not subscribers:
             return
         event = self._decode(msg, core=True)
+        if interest.queue:  # the server chose this member, once for all of the group's subjects
+            for subscription in list(subscribers):
+                subscription.deliver(event)
+            return
         subject = msg.subject
         for subscription in list(subscribers):
             subjects = self._subjects_of.get(subscription, ())

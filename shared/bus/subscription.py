@@ -8,6 +8,9 @@ the publisher or other subscribers. When the queue is full the subscription's
   :attr:`Subscription.dropped` counts it; the subscriber keeps the newest.
 * ``DISCONNECT``: the subscription is closed; reading raises
   :class:`SubscriptionOverflow` once the queued events are consumed.
+
+A subscription in a queue group (:attr:`Subscription.group`) shares the
+events with the group's other members: each event goes to one of them.
 """
 
 from __future__ import annotations
@@ -45,10 +48,13 @@ class Subscription:
         overflow: Overflow,
         on_close: Callable[[Subscription], None],
         on_change: Callable[[Subscription, tuple[str, ...]], None] | None = None,
+        group: str | None = None,
     ) -> None:
         if maxsize < 1:
             raise ValueError(f"maxsize must be at least 1, got {maxsize}")
         self.patterns = patterns
+        self.group = group
+        """The queue group it belongs to (``None``: it gets every matching event)."""
         self._on_change = on_change
         self.maxsize = maxsize
         self.overflow = overflow
@@ -161,4 +167,6 @@ class Subscription:
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
+        if self.group is not None:
+            state += f" group={self.group!r}"
         return f"<Subscription {self.pattern!r} {state} queued={len(self._queue)} dropped={self.dropped}>"
