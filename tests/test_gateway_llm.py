@@ -11,7 +11,9 @@ import pytest
 import websockets
 from _llm_fakes import BEDROOM, GARAGE, KITCHEN, STOP, GatedBackend, ScriptedBackend
 
+from txrobot.llm.fewshot import UnknownSet, load_pool
 from txrobot.services.gateway import Gateway, GatewayConfig
+from txrobot.services.llm import LLMServiceConfig
 
 from conftest import TOKEN, eventually
 
@@ -24,10 +26,15 @@ async def backend() -> ScriptedBackend:
 
 
 @pytest.fixture
-async def llm_gateway(plane, add_loomo, backend, tmp_path) -> AsyncIterator[Gateway]:
+def llm_config() -> LLMServiceConfig | None:
+    return None
+
+
+@pytest.fixture
+async def llm_gateway(plane, add_loomo, backend, llm_config, tmp_path) -> AsyncIterator[Gateway]:
     await add_loomo("loomo-1", x_cm=250.0, y_cm=250.0)
     await eventually(lambda: "loomo-1" in plane.world.poses)
-    service = plane.add_llm(backend)
+    service = plane.add_llm(backend, llm_config)
     config = GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=tmp_path, llm_burst=3)
     async with Gateway(plane, config) as server:
         yield server
@@ -96,6 +103,10 @@ async def test_steps_are_events_on_the_websocket(llm_gateway, client):
         pytest.param({"text": "x" * 2001}, "text", id="too-long"),
         pytest.param({"text": "k", "n": 0}, "n", id="n-zero"),
         pytest.param({"text": "k", "prompt": "shouty"}, "prompt", id="unknown-prompt"),
+        pytest.param({"text": "k", "fewshot": "bogus"}, "fewshot", id="unknown-fewshot-set"),
+        pytest.param({"text": "k", "fewshot": "aom-0,zz-9"}, "fewshot", id="unknown-fewshot-example"),
+        pytest.param({"text": "k", "fewshot": "/etc/best-set.json"}, "fewshot", id="fewshot-file-path"),
+        pytest.param({"text": "k", "fewshot": "best-set.json"}, "fewshot", id="fewshot-file-name"),
         pytest.param({"text": "k", "colour": "red"}, "colour", id="extra-field"),
         pytest.param({"txt": "k"}, "text", id="missing-text"),
     ],
@@ -176,3 +187,63 @@ async def test_the_greedy_choice_can_be_picked_before_the_others_arrive(plane, c
     await eventually(lambda: plane.llm.get(request["id"]).attempts[0].seconds is not None)
     body = (await client.get(f"/llm/requests/{request['id']}")).json()
     assert body["state"] == "executed" and len(body["choices"]) == 1  # the rest were dropped
+
+
+# -- few-shot sets per request (issue 18) ---------------------------------------------------------
+
+POOL = {candidate.id: candidate for candidate in load_pool()}
+
+
+def _system_prompt(backend: ScriptedBackend) -> str:
+    return backend.calls[-1]["messages"][0].content
+
+
+def _shots(prompt: str) -> list[str]:
+    """The pool ids whose example request the system prompt carries, in pool order."""
+    return [i for i, candidate in POOL.items() if f"Request: {candidate.request}\n" in prompt]
+
+
+@pytest.mark.parametrize(
+    ("spec", "ids"),
+    [
+        pytest.param("ld-0,tsl-1", ["tsl-1", "ld-0"], id="pool-ids"),
+        pytest.param("named", ["ipr-2", "aom-1"], id="named-set"),
+    ],
+)
+async def test_a_request_names_a_fewshot_set_and_its_examples_are_in_the_system_prompt(
+    client, backend, monkeypatch, spec, ids
+):
+    monkeypatch.setattr("txrobot.llm.fewshot.pool.named_sets", lambda: {"named": ("aom-1", "ipr-2")})
+    response = await client.post("/llm/requests", json={"text": "drive to the kitchen", "fewshot": spec})
+    assert response.status_code == 201, response.text
+    assert response.json()["fewshot"] == spec
+    assert _shots(_system_prompt(backend)) == ids
+    plain = (await client.post("/llm/requests", json={"text": "drive to the kitchen"})).json()
+    assert plain["fewshot"] is None and _shots(_system_prompt(backend)) == []
+
+
+async def test_an_unknown_fewshot_set_is_refused_naming_what_is_known(client, backend):
+    response = await client.post("/llm/requests", json={"text": "kitchen", "fewshot": "best-of-all"})
+    assert response.status_code == 422
+    error = response.json()["error"]
+    assert error["field"] == "fewshot"
+    assert "'best-of-all'" in error["message"] and "sets: " in error["message"]
+    assert all(i in error["message"] for i in POOL)
+    assert backend.calls == [] and (await client.get("/llm/requests")).json() == []
+
+
+@pytest.mark.parametrize("llm_config", [pytest.param(LLMServiceConfig(fewshot="tsl-0"), id="tsl-0")])
+async def test_the_configured_fewshot_set_is_reported_used_and_can_be_turned_off(client, backend):
+    settings = (await client.get("/llm")).json()["settings"]
+    assert (settings["fewshot"], settings["examples"]) == ("tsl-0", 1)
+    configured = (await client.post("/llm/requests", json={"text": "kitchen"})).json()
+    assert configured["fewshot"] == "tsl-0" and _shots(_system_prompt(backend)) == ["tsl-0"]
+    fetched = (await client.get(f"/llm/requests/{configured['id']}")).json()
+    assert fetched["fewshot"] == "tsl-0"
+    off = (await client.post("/llm/requests", json={"text": "kitchen", "fewshot": "none"})).json()
+    assert off["fewshot"] is None and _shots(_system_prompt(backend)) == []
+
+
+def test_a_configured_fewshot_set_that_is_unknown_is_refused():
+    with pytest.raises(UnknownSet, match="unknown few-shot set or example 'nope'"):
+        LLMServiceConfig(fewshot="nope")

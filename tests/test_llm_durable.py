@@ -143,7 +143,10 @@ async def test_chat_sessions_come_back_and_go_on_where_they_were(tmp_path):
     async with _plane(tmp_path, ScriptedBackend([KITCHEN, BEDROOM, GARAGE])) as plane:
         session = plane.chat.create()
         await plane.chat.send(session.id, "drive somewhere")
-        before = session.view()
+        # the greedy choice is offered first: wait for the sampled ones to join the offer (a race
+        # before: the kept session had two choices where this snapshot had one, under load)
+        await plane.llm.wait(session.request)
+        before = plane.chat.get(session.id).view()
         closed = plane.chat.create()
         plane.chat.close(closed.id)
         await plane.chat.commit()

@@ -369,3 +369,25 @@ async def test_get_llm_says_when_the_server_takes_no_schema(server, plane, tmp_p
         False,
     )
     assert "unconstrained" in after["note"]
+
+
+@pytest.mark.parametrize("parallel", [pytest.param(1, id="one-at-a-time"), pytest.param(3, id="three")])
+async def test_at_most_parallel_requests_are_in_flight(parallel):
+    in_flight, peak = 0, 0
+
+    async def answer(request: httpx.Request) -> httpx.Response:
+        nonlocal in_flight, peak
+        in_flight += 1
+        peak = max(peak, in_flight)
+        await asyncio.sleep(0.01)  # let the other requests in, if the backend sends them
+        in_flight -= 1
+        return httpx.Response(200, json={"choices": [{"message": {"content": _speaks("hi")}}]})
+
+    transport = httpx.MockTransport(answer)
+    backend = OpenAICompatibleBackend("http://fake/v1", "smol", parallel=parallel, transport=transport)
+    requests = [GenerationRequest(tuple(MESSAGES), t) for t in (0.0, 0.3, 0.6, 0.9, 1.2)]
+    try:
+        answers = await backend.complete_many(requests)
+    finally:
+        await backend.aclose()
+    assert len(answers) == 5 and peak == parallel

@@ -111,14 +111,12 @@ def _llm_config(fewshot: str | None) -> LLMServiceConfig | None:
     """The LLM service's settings with ``--fewshot``'s examples in the chat's prompt (None: the defaults)."""
     if not fewshot:
         return None
-    from txrobot.llm.choices import ChoiceSettings
-    from txrobot.llm.fewshot import FewShotError, examples_for, resolve_fewshot
+    from txrobot.llm.fewshot import FewShotError
 
     try:
-        examples = examples_for(resolve_fewshot(fewshot))
+        return LLMServiceConfig(fewshot=fewshot)  # resolves the set; GET /llm then names it
     except FewShotError as exc:
         raise SystemExit(f"txrobot up: --fewshot: {exc}") from exc
-    return LLMServiceConfig(choices=ChoiceSettings(examples=examples))
 
 
 async def _serve(plane: ControlPlane, gateway: Gateway, robot_port: int, args: argparse.Namespace) -> None:

@@ -3,8 +3,18 @@
 Servers differ in how they take a JSON schema (``_dialects.py``): the backend uses the
 configured dialect, or with ``dialect="auto"`` detects it on the first constrained
 request and keeps it. ``n > 1`` identical requests go out as one request with the API's
-``n`` where the server honours it, else as parallel requests (llama-cpp-python's server,
+``n`` where the server honours it, else as separate requests (llama-cpp-python's server,
 for one, ignores ``n`` and answers one choice).
+
+At most ``parallel`` requests are in flight at once (default 1); the others wait in the
+backend, so ``timeout`` bounds the server's work on one request, not the time it queues
+behind the others. A server that answers one request at a time (llama-cpp-python's, one
+slot of llama.cpp's, Ollama's default) would otherwise hold a batch's last request for the
+whole batch and time it out. Raise ``parallel`` for servers that batch (vLLM, OpenAI).
+The default ``timeout`` (300 s) leaves room for a CPU server's first request, which
+evaluates the whole ~2,400-token system prompt: ``txrobot integrate --quick`` against
+llama-cpp-python's server on the embedded model timed out at the former 60 s on its first
+request (2 busy cores, load ~6), and a larger model on a CPU takes minutes there.
 """
 
 from __future__ import annotations
@@ -29,7 +39,8 @@ class OpenAICompatibleBackend(Backend):
     """POSTs ``/chat/completions`` to ``base_url`` (e.g. ``http://127.0.0.1:8000/v1``).
 
     ``dialect``: how a schema is sent (``txrobot.llm.backends._dialects.DIALECTS``), or
-    ``"auto"`` to detect it. ``timeout``: seconds for each HTTP request.
+    ``"auto"`` to detect it. ``timeout``: seconds for each HTTP request, from when it is sent.
+    ``parallel``: requests in flight at once (1..64; the rest wait their turn untimed).
     """
 
     def __init__(
@@ -38,8 +49,9 @@ class OpenAICompatibleBackend(Backend):
         model: str,
         *,
         api_key: str | None = None,
-        timeout: float = 60.0,
+        timeout: float = 300.0,
         dialect: str = AUTO,
+        parallel: int = 1,
         transport: httpx.AsyncBaseTransport | None = None,
     ) -> None:
         if not base_url.startswith(("http://", "https://")):
@@ -48,12 +60,15 @@ class OpenAICompatibleBackend(Backend):
             raise ValueError("a model name is required")
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
+        if not 1 <= parallel <= 64:
+            raise ValueError(f"parallel must be within 1..64, got {parallel}")
         self.model = model
         self.configured_dialect = check_dialect(dialect)
         self._dialect: Dialect | None = None if dialect == AUTO else DIALECTS[dialect]
         self._refusals: dict[str, str] = {}
         self._detecting = asyncio.Lock()
         self._honours_n: bool | None = None
+        self._slots = asyncio.Semaphore(parallel)  # requests in flight; the timeout starts on sending
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self._client = httpx.AsyncClient(
             base_url=base_url.rstrip("/"), headers=headers, timeout=timeout, transport=transport
@@ -206,7 +221,8 @@ class OpenAICompatibleBackend(Backend):
 
     async def _post(self, body: dict[str, Any]) -> Any:
         try:
-            response = await self._client.post("/chat/completions", json=body)
+            async with self._slots:
+                response = await self._client.post("/chat/completions", json=body)
         except httpx.TimeoutException as exc:
             timeout = self._client.timeout.read
             raise BackendError(

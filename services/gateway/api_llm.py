@@ -6,7 +6,7 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from txrobot.llm import PROMPTS, ChoiceSettings
+from txrobot.llm import PROMPTS, ChoiceSettings, FewShotExample
 from txrobot.llm.backends import Readiness, readiness_of
 from txrobot.services.exceptions import InvalidArgument, Unavailable
 from txrobot.services.llm import Execution, LLMService, RequestRecord, RequestState
@@ -35,6 +35,13 @@ class UserRequest(BaseModel):
     temperature: float | None = Field(None, gt=0, le=2, description="Temperature of answers after the first.")
     prompt: str | None = Field(None, description=f"System prompt variant: {', '.join(PROMPTS)}.")
     guided: bool | None = Field(None, description="Constrain generation to the JSON schema.")
+    fewshot: str | None = Field(
+        None,
+        max_length=500,
+        description="Few-shot examples for the prompt: a set of llm/fewshot/sets.json, pool ids "
+        "(aom-0,tsl-1) or none (default: GET /llm's settings.fewshot). Files are not accepted here: "
+        "a best-set.json of txrobot eval fewshot is given to txrobot up --fewshot.",
+    )
 
 
 class ChooseRequest(BaseModel):
@@ -97,7 +104,8 @@ async def submit_request(
     limit = getattr(request.app.state, "llm_rate", None)
     if limit is not None:
         limit.take(rate_key(request))
-    record = await service.submit(body.text, settings=_settings(service, body))
+    settings = _settings(service, body)
+    record = await service.submit(body.text, settings=settings, fewshot=_set_name(body, settings))
     if not wait:
         response.status_code = 202
         return record
@@ -144,6 +152,8 @@ async def status(request: Request) -> LLMStatus:
             "max_tokens": settings.max_tokens,
             "guided": settings.guided,
             "prompt": settings.prompt,
+            "fewshot": service.config.fewshot or None,
+            "examples": len(settings.examples),
         },
         dialect=structured.get("dialect"),
         constrained=structured.get("constrained"),
@@ -174,6 +184,29 @@ def _settings(service: LLMService, body: UserRequest) -> ChoiceSettings:
         max_tokens=base.max_tokens,
         guided=base.guided if body.guided is None else body.guided,
         prompt=body.prompt or base.prompt,
-        examples=base.examples,
+        examples=base.examples if body.fewshot is None else _examples(body.fewshot),
         greedy_first=base.greedy_first,
     )
+
+
+def _set_name(body: UserRequest, settings: ChoiceSettings) -> str | None:
+    """What the record names: the request's set, "" for none, None for the configured set."""
+    if body.fewshot is None:
+        return None
+    return body.fewshot.strip() if settings.examples else ""
+
+
+def _examples(name: str) -> tuple[FewShotExample, ...]:
+    """The examples of the few-shot set ``name`` (422 naming the known sets if there is none)."""
+    from txrobot.llm.fewshot import FewShotError, examples_for, resolve_fewshot  # lazy: imports the runner
+
+    if any(mark in name for mark in ("/", "\\")) or name.strip().lower().endswith(".json"):
+        # a path would let a caller probe the gateway's file system; files are for the operator
+        raise InvalidArgument(
+            "a file is not accepted over the API: name a set or pool ids (txrobot up --fewshot takes files)",
+            field="fewshot",
+        )
+    try:
+        return examples_for(resolve_fewshot(name))
+    except FewShotError as exc:
+        raise InvalidArgument(exc.message, field="fewshot") from exc

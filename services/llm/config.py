@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from txrobot.llm.choices import ChoiceSettings
 
@@ -35,6 +35,12 @@ class LLMServiceConfig:
     retry_budget_s: float = 30.0
     """Time all correction turns of one request may take together (seconds, above 0); a turn still
     running then is cut off and the request keeps what it had."""
+    fewshot: str = ""
+    """The few-shot set of the chat's prompt by name (``txrobot up --fewshot``): a set of
+    ``llm/fewshot/sets.json``, a ``best-set.json`` of ``txrobot eval fewshot`` or pool ids. Its
+    examples replace ``choices.examples`` (empty: ``choices.examples`` as given); ``GET /llm``
+    reports it and each request's record names the set it was generated with. An unknown name
+    raises :class:`~txrobot.llm.fewshot.UnknownSet`."""
 
     def __post_init__(self) -> None:
         if self.max_text_chars < 1 or self.max_pending < 1 or self.history < 1:
@@ -45,3 +51,10 @@ class LLMServiceConfig:
             raise ValueError(f"retries must be within 0..3, got {self.retries}")
         if not 0 < self.retry_budget_s <= 600:
             raise ValueError(f"retry_budget_s must be within (0, 600], got {self.retry_budget_s}")
+        if self.fewshot.strip():
+            # lazy: the few-shot package imports the evaluation runner
+            from txrobot.llm.fewshot import examples_for, resolve_fewshot
+
+            examples = examples_for(resolve_fewshot(self.fewshot))
+            object.__setattr__(self, "choices", replace(self.choices, examples=examples))
+            object.__setattr__(self, "fewshot", self.fewshot.strip() if examples else "")  # "none": none

@@ -93,6 +93,9 @@ class RequestRecord(BaseModel):
     """Every choice tried, in order (a twin rejection lets the user pick again)."""
     attempts: list[Attempt] = Field(default_factory=list)
     """Every generation round, first and correction turns, in order (empty in records from before)."""
+    fewshot: str | None = None
+    """The few-shot set its prompt carried, by the name it was asked for (None: no examples, or a
+    record from before this field)."""
     error: str | None = None
 
     def move(self, target: RequestState, call: str) -> None:

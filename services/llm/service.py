@@ -113,15 +113,22 @@ class LLMService:
         """What answers are checked against now: the map's named locations."""
         return Environment.of(self._world.locations)
 
-    async def submit(self, text: str, *, settings: ChoiceSettings | None = None) -> RequestRecord:
-        """Accept a request and start generating its choices in the background."""
+    async def submit(
+        self, text: str, *, settings: ChoiceSettings | None = None, fewshot: str | None = None
+    ) -> RequestRecord:
+        """Accept a request and start generating its choices in the background.
+
+        ``fewshot``: the name of the few-shot set ``settings.examples`` holds, for the record ("": no
+        examples; None: the configured set, ``config.fewshot``).
+        """
         text = self._check_text(text)
         await self.start()
         if self._pending >= self.config.max_pending:
             raise Busy(f"{self._pending} requests are generating; try again later", limit=self._pending)
         n = next(self._ids)
         self._durable.count(n)  # ids are never reused, across restarts too
-        record = RequestRecord(id=f"{_PREFIX}{n}", text=text, created_at=wall_time())
+        named = self.config.fewshot if fewshot is None else fewshot
+        record = RequestRecord(id=f"{_PREFIX}{n}", text=text, created_at=wall_time(), fewshot=named or None)
         self._remember(record)
         self._settings[record.id] = settings or self.config.choices
         self._pending += 1
@@ -132,9 +139,11 @@ class LLMService:
         await self._durable.commit()  # acknowledged only once committed
         return record
 
-    async def request(self, text: str, *, settings: ChoiceSettings | None = None) -> RequestRecord:
-        """Accept a request and wait for its choices."""
-        record = await self.submit(text, settings=settings)
+    async def request(
+        self, text: str, *, settings: ChoiceSettings | None = None, fewshot: str | None = None
+    ) -> RequestRecord:
+        """Accept a request and wait for its choices (``fewshot`` as for :meth:`submit`)."""
+        record = await self.submit(text, settings=settings, fewshot=fewshot)
         return await self.wait(record.id)
 
     async def wait(
