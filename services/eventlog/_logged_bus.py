@@ -11,6 +11,7 @@ from txrobot.shared.bus.base import _OWNER_DEFAULT
 from txrobot.shared.models import Event
 
 from .log import EventLog
+from .stream import StreamEventLog
 
 __all__ = ["LoggedBus"]
 
@@ -18,11 +19,13 @@ __all__ = ["LoggedBus"]
 class LoggedBus(Bus):
     """Publishes on ``inner`` and records each event in ``log`` before the publisher goes on.
 
-    Recording is synchronous: a service that submits a change and then
-    publishes its event has both in the store's next commit.
+    With an :class:`EventLog` recording is synchronous: a service that submits
+    a change and then publishes its event has both in the store's next commit.
+    With a :class:`StreamEventLog` a logged event is published through the
+    log's stream and ``publish`` returns once the server stored it.
     """
 
-    def __init__(self, inner: Bus, log: EventLog) -> None:
+    def __init__(self, inner: Bus, log: EventLog | StreamEventLog) -> None:
         self.inner = inner
         self.log = log
 
@@ -34,9 +37,25 @@ class LoggedBus(Bus):
         source: str = "",
         reply_to: str = "",
     ) -> Event:
+        if isinstance(self.log, StreamEventLog):  # the stream numbers (and keeps) what is logged
+            return await self.log.publish(topic, payload, source=source, reply_to=reply_to)
         event = await self.inner.publish(topic, payload, source=source, reply_to=reply_to)
         self.log.record(event)
         return event
+
+    async def request(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | None = None,
+        *,
+        timeout: float = 5.0,
+        source: str = "",
+    ) -> Event:
+        """In one process a request is published (and logged) like any event; across processes it is
+        the bus' own request/reply (NATS): a call, not history, and no stream round trip."""
+        if isinstance(self.log, StreamEventLog):
+            return await self.inner.request(topic, payload, timeout=timeout, source=source)
+        return await super().request(topic, payload, timeout=timeout, source=source)
 
     def subscribe(
         self,

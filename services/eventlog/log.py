@@ -6,6 +6,10 @@ client saw is never given to another event, across restarts and crashes.
 The websocket sends a logged event only once it is committed
 (:meth:`EventLog.durable`), so a client never sees an event the log lost.
 
+This numbering is for one publishing process (the in-process bus, or one
+process alone on NATS); processes sharing a NATS bus use
+:class:`~txrobot.services.eventlog.StreamEventLog` (:func:`event_log_for`).
+
 Liveness is not history: poses, task progress and reply topics are not
 logged (:data:`UNLOGGED`). Retention is bounded by count and age
 (:class:`EventLogConfig`); asking for events older than that is
@@ -50,12 +54,17 @@ class EventLogConfig:
     """Ids reserved (committed) ahead of use, so ids survive a crash unused."""
     trim_interval: float = 60.0
     """Seconds between retention passes."""
+    ack_timeout: float = 5.0
+    """On NATS (:class:`~txrobot.services.eventlog.StreamEventLog`): seconds a publish of a logged
+    event waits for the stream to store it before :class:`~txrobot.shared.bus.RequestTimeout`."""
 
     def __post_init__(self) -> None:
         if self.keep_events < 1 or self.keep_seconds <= 0 or self.page_max < 1:
             raise ValueError("keep_events, keep_seconds and page_max must be positive")
         if self.reserve < 1000 or self.trim_interval <= 0:
             raise ValueError("reserve must be at least 1000 and trim_interval positive")
+        if not 0 < self.ack_timeout <= 600:
+            raise ValueError(f"ack_timeout must be in (0, 600] seconds, got {self.ack_timeout}")
 
 
 class EventLog:
@@ -111,6 +120,11 @@ class EventLog:
         """The id of the newest event published."""
         return self._last
 
+    async def horizon(self) -> int:
+        """:attr:`last_id`, without suspending: in one process every later event has a higher id and
+        reaches the subscriptions made before (the websocket replays up to it, then goes on live)."""
+        return self._last
+
     async def durable(self, event: Event) -> None:
         """Return once ``event`` is committed (at once for liveness events)."""
         if event.seq <= self._durable_seq or not self.logged(event.type):
@@ -152,13 +166,7 @@ class EventLog:
         if after < 0:
             raise ValueError(f"after must be a non-negative event id, got {after}")
         if 0 < after < self._trimmed:
-            raise EventsExpired(
-                f"events after {after} are no longer kept: retention dropped every event up to "
-                f"{self._trimmed} (keep {self.config.keep_events} events, {self.config.keep_seconds:g} s); "
-                "start again from after=0",
-                after=after,
-                trimmed=self._trimmed,
-            )
+            raise expired(after, self._trimmed, self.config)
 
     async def trim(self) -> int:
         """One retention pass; returns the highest id dropped (0 if none)."""
@@ -179,3 +187,14 @@ class EventLog:
                 await self.trim()
             except Exception:  # retention must not stop the log
                 log.exception("event log retention failed")
+
+
+def expired(after: int, trimmed: int, config: EventLogConfig) -> EventsExpired:
+    """The error for an ``after`` older than what retention kept (both logs raise it)."""
+    return EventsExpired(
+        f"events after {after} are no longer kept: retention dropped every event up to "
+        f"{trimmed} (keep {config.keep_events} events, {config.keep_seconds:g} s); "
+        "start again from after=0",
+        after=after,
+        trimmed=trimmed,
+    )

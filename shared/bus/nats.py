@@ -14,6 +14,13 @@ so a subscription gets every event this bus publishes after ``subscribe``
 returned. Events of other connections reach it once the server has the SUB:
 ``await bus.flush()`` after subscribing makes sure of that.
 
+The event log's stream (:meth:`NatsBus.ensure_log_stream`): a logged event is
+published once, with JetStream, on ``<prefix>_log.<topic>``
+(:meth:`NatsBus.publish_logged`); the server numbers it (the stream
+sequence is its id, one order for every publishing process), stores it, and
+republishes it on ``<prefix>.<topic>`` with that sequence in a header, so
+core subscribers get it with ``seq`` = the log's id, in the log's order.
+
 Queue groups are NATS queue subscriptions: each subscription of a group has
 NATS subscriptions of its own (one per subject, the group name as the queue),
 and the server hands each event to one member of the group, across all
@@ -30,7 +37,9 @@ import json
 import logging
 import re
 import urllib.parse
+import uuid
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import nats
@@ -49,13 +58,30 @@ from .exceptions import BusClosed, BusError, InvalidTopic, RequestTimeout
 from .inprocess import _current_task, _patterns
 from .subscription import Overflow, Subscription
 
-__all__ = ["DEFAULT_PREFIX", "NatsBus", "SubjectMap"]
+__all__ = ["DEFAULT_PREFIX", "LogState", "NatsBus", "SubjectMap"]
 
 DEFAULT_PREFIX = "txrobot"
 _INBOX = "_INBOX"
 _REPLY = "_reply"
 _NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
+_LOG = "_log"
 _log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class LogState:
+    """Where the event log's stream stands: ids ``first..last`` are kept (``messages`` of them)."""
+
+    first: int
+    """The oldest id kept; ``last + 1`` once retention dropped everything, 0 for a stream never used."""
+    last: int
+    """The newest id the stream gave (0: none yet)."""
+    messages: int
+
+    @property
+    def trimmed(self) -> int:
+        """The highest id retention dropped (0: none)."""
+        return max(0, self.first - 1)
 
 
 class SubjectMap:
@@ -171,7 +197,10 @@ class NatsBus(Bus):
         self._durables: dict[Subscription, asyncio.Task[None]] = {}
         self._subject_cache: dict[str, str] = {}
         self._closed = False
+        self._log_head = self._map.prefix + _LOG + "."
         self.reconnects = 0
+        self.log_seen = 0
+        """The highest event-log id among the events this connection received (0: none)."""
 
     @classmethod
     async def connect(
@@ -422,6 +451,166 @@ class NatsBus(Bus):
             _log.warning("closing the nats bus: %r", exc)
             await self._nc.close()
 
+    # -- the event log's stream ----------------------------------------------------
+
+    @property
+    def log_stream(self) -> str:
+        """The JetStream stream that numbers and keeps the logged events: ``<prefix>_log``."""
+        return self._map.prefix.replace(".", "_") + _LOG
+
+    async def ensure_log_stream(self, *, keep_events: int, keep_seconds: float) -> LogState:
+        """Create the log's stream, or bring its retention to these limits; where it stands.
+
+        Subjects ``<prefix>_log.>`` (outside the bus' own, so the stream of
+        :meth:`subscribe_durable` does not overlap it), limits retention
+        (``keep_events`` messages, ``keep_seconds`` old at most, the oldest
+        dropped first), file storage, and every stored message republished on
+        its bus subject. Several processes may call it at once.
+        """
+        config = js_api.StreamConfig(
+            name=self.log_stream,
+            subjects=[self._log_head + ">"],
+            retention=js_api.RetentionPolicy.LIMITS,
+            discard=js_api.DiscardPolicy.OLD,
+            storage=js_api.StorageType.FILE,
+            max_msgs=keep_events,
+            max_age=keep_seconds,
+            republish=js_api.RePublish(src=self._log_head + ">", dest=self._map.subject(">")),
+        )
+        js = self._nc.jetstream()
+        try:
+            try:
+                await js.add_stream(config)
+            except nats.js.errors.BadRequestError:  # there already, maybe with other limits
+                await js.update_stream(config)
+        except (nats.errors.Error, TimeoutError) as exc:
+            raise _bus_error(exc, self._log_head + ">") from exc
+        return await self.log_state()
+
+    async def publish_logged(
+        self,
+        topic: str,
+        payload: Mapping[str, Any] | None = None,
+        *,
+        source: str = "",
+        reply_to: str = "",
+        timeout: float = 5.0,
+    ) -> Event:
+        """Publish an event through the log's stream; returns it with ``seq`` = its id in the log.
+
+        Returns once the server stored it (JetStream's acknowledgement), so
+        what a caller acknowledges after this is in the log. Subscribers get
+        it (republished) with the same ``seq``. While the connection is down
+        the acknowledgement cannot come: :class:`RequestTimeout` after
+        ``timeout`` seconds (nats-py keeps the message buffered and sends it on
+        reconnection, so the event may still be logged then).
+        """
+        if self._closed:
+            raise BusClosed("the bus is closed", topic=topic)
+        if payload is not None and not isinstance(payload, Mapping):
+            raise TypeError(f"payload must be a mapping, got {type(payload).__name__}")
+        if validate_topic(topic).split(".")[0] == _REPLY:
+            raise InvalidTopic("reply topics are not logged", topic=topic)
+        if self._pending:
+            await asyncio.wait(list(self._pending))
+        event = self._event(topic, payload, source, reply_to)
+        data = _encode(event)
+        try:
+            ack = await self._nc.jetstream().publish(
+                self._log_head + topic, data, timeout=timeout, stream=self.log_stream
+            )
+        except nats.errors.TimeoutError as exc:
+            raise RequestTimeout(
+                f"the event log ({self.log_stream}) did not acknowledge {topic!r} within {timeout} s: "
+                "the NATS server is unreachable or its JetStream is down (the event is sent, and may "
+                "be logged, once the connection is back)",
+                topic=topic,
+                timeout=timeout,
+            ) from exc
+        except nats.errors.NoRespondersError as exc:
+            raise BusError(
+                f"no event log stream {self.log_stream!r} on the server (JetStream off, or "
+                "ensure_log_stream not called)",
+                topic=topic,
+            ) from exc
+        except nats.errors.Error as exc:
+            raise _bus_error(exc, topic) from exc
+        return event.model_copy(update={"seq": ack.seq})
+
+    async def log_state(self) -> LogState:
+        """Where the log's stream stands, asked after every subscription change sent before the call.
+
+        The server handles this connection's commands in order, so every
+        event with an id above the answer's ``last`` reaches the subscriptions
+        made before the call.
+        """
+        if self._pending:
+            await asyncio.wait(list(self._pending))
+        try:
+            state = (await self._nc.jetstream().stream_info(self.log_stream)).state
+        except (nats.errors.Error, TimeoutError) as exc:
+            raise _bus_error(exc, self._log_head + ">") from exc
+        return LogState(first=state.first_seq, last=state.last_seq, messages=state.messages)
+
+    async def read_log(self, after: int, limit: int, *, upto: int | None = None) -> list[tuple[Event, float]]:
+        """Up to ``limit`` logged events with ids above ``after`` (and at most ``upto``), in id order,
+        each with the wall-clock time the server stored it (seconds since the epoch).
+
+        One ephemeral consumer per call (no acknowledgements), deleted after.
+        """
+        if after < 0 or limit < 1:
+            raise ValueError(f"after must be >= 0 and limit >= 1, got {after}, {limit}")
+        state = await self.log_state()
+        last = state.last if upto is None else min(upto, state.last)
+        start = max(after + 1, state.first, 1)
+        if start > last:
+            return []
+        want = min(limit, last - start + 1)
+        js = self._nc.jetstream()
+        name = f"read-{uuid.uuid4().hex}"
+        config = js_api.ConsumerConfig(
+            name=name,
+            deliver_policy=js_api.DeliverPolicy.BY_START_SEQUENCE,
+            opt_start_seq=start,
+            ack_policy=js_api.AckPolicy.NONE,
+            inactive_threshold=30.0,
+            mem_storage=True,
+        )
+        found: list[tuple[Event, float]] = []
+        try:
+            pull = await js.pull_subscribe(self._log_head + ">", stream=self.log_stream, config=config)
+            try:
+                while len(found) < want:
+                    try:
+                        msgs = await pull.fetch(min(want - len(found), 256), timeout=2.0)
+                    except (nats.errors.TimeoutError, TimeoutError):
+                        break  # dropped by retention meanwhile: what is left is read
+                    for msg in msgs:
+                        entry = self._decode_logged(msg)
+                        if entry[0].seq > last:
+                            return found
+                        found.append(entry)
+            finally:
+                with contextlib.suppress(nats.errors.Error, TimeoutError):
+                    await pull.unsubscribe()
+                    await js.delete_consumer(self.log_stream, name)
+        except (nats.errors.Error, TimeoutError) as exc:
+            raise _bus_error(exc, self._log_head + ">") from exc
+        return found
+
+    def _decode_logged(self, msg: Msg) -> tuple[Event, float]:
+        body = json.loads(msg.data)
+        meta = msg.metadata
+        event = Event.model_construct(
+            type=validate_topic(msg.subject[len(self._log_head) :]),
+            payload=body.get("payload", {}),
+            source=body.get("source", ""),
+            seq=meta.sequence.stream,
+            timestamp=body.get("timestamp", 0.0),
+            reply_to=body.get("reply_to", ""),
+        )
+        return event, meta.timestamp.timestamp()
+
     # -- core subscriptions ------------------------------------------------------
 
     def _attach(self, subscription: Subscription, subjects: tuple[str, ...]) -> None:
@@ -521,6 +710,16 @@ class NatsBus(Bus):
         return name
 
     async def _pull(self, subscription: _DurableSubscription, pull: Any, batch: int) -> None:
+        try:
+            await self._pull_loop(subscription, pull, batch)
+        finally:
+            # a fetch cancelled mid-way leaves the server's answer in the NATS subscription's queue,
+            # where draining the connection would wait for it (30 s): unsubscribe instead (the
+            # durable consumer stays on the server)
+            with contextlib.suppress(nats.errors.Error, TimeoutError):
+                await pull.unsubscribe()
+
+    async def _pull_loop(self, subscription: _DurableSubscription, pull: Any, batch: int) -> None:
         while not subscription.closed:
             room = subscription.maxsize - subscription.qsize()
             if room <= 0:
@@ -546,6 +745,7 @@ class NatsBus(Bus):
         task = self._durables.pop(subscription, None)
         if task is not None:
             task.cancel()
+            self._track(_stopped(task))  # close() waits for it before draining the connection
 
     # -- encoding ----------------------------------------------------------------
 
@@ -573,11 +773,17 @@ class NatsBus(Bus):
         # a core message's reply subject is authoritative (NATS requests set it); JetStream replaces
         # it with its acknowledgement subject, so durable events take the one in the body
         reply_to = self._map.topic(msg.reply) if core and msg.reply else body.get("reply_to", "")
+        seq = body.get("seq", 0)
+        headers = msg.headers
+        if headers and headers.get("Nats-Stream") == self.log_stream:  # republished by the log's stream
+            seq = int(headers["Nats-Sequence"])
+            if seq > self.log_seen:
+                self.log_seen = seq
         return Event.model_construct(
             type=self._map.topic(msg.subject),
             payload=body.get("payload", {}),
             source=body.get("source", ""),
-            seq=body.get("seq", 0),
+            seq=seq,
             timestamp=body.get("timestamp", 0.0),
             reply_to=reply_to,
         )
@@ -618,6 +824,11 @@ def _encode(event: Event) -> bytes:
 
 def _first_match(subjects: tuple[str, ...], subject: str) -> str | None:
     return next((s for s in subjects if subject_matches(s, subject)), None)
+
+
+async def _stopped(task: asyncio.Task[None]) -> None:
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
 
 
 async def _unsubscribe(interest: _Interest) -> None:
