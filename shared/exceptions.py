@@ -13,7 +13,8 @@ this is how they hang together::
     ├── ServiceError                  txrobot.services.exceptions (the gateway maps it to 4xx/5xx)
     │   ├── … chat errors             txrobot.services.chat.exceptions
     │   ├── … leader lease errors     txrobot.services.leadership.exceptions
-    │   └── … LLM service errors      txrobot.services.llm.exceptions
+    │   ├── … LLM service errors      txrobot.services.llm.exceptions
+    │   └── … remote call errors      txrobot.services.remote.exceptions
     ├── BusError                      txrobot.shared.bus.exceptions
     ├── StoreError                    txrobot.shared.store.exceptions
     ├── RobotError                    txrobot.shared.robot.exceptions

@@ -304,8 +304,10 @@ def _check_events(ledger: Ledger, logged: list[dict[str, Any]]) -> None:
 async def check_after_restart(
     ledger: Ledger, http: httpx.AsyncClient, node: FencedNode, registered: list[Any]
 ) -> None:
-    for resource in registered:  # the registration reply carries each resource's newest epoch
-        assert resource.epoch >= node.fence.get(resource.id, 0), (resource.id, resource.epoch, node.fence)
+    # The registration reply carries epochs above every earlier gateway life's (a lease of this life
+    # may reach the node before the reply: its commands are served while it registers).
+    for resource in registered:
+        assert resource.epoch >= node.floor.get(resource.id, 0), (resource.id, resource.epoch, node.floor)
     listed = (await http.get("/transactions", params={"limit": 10_000})).raise_for_status().json()
     _check_transactions(ledger, listed, node.acked_results)
     _check_triggers(ledger, (await http.get("/triggers")).raise_for_status().json())

@@ -26,6 +26,7 @@ MODULES = [
     pytest.param("txrobot.services.chat.exceptions", id="services/chat"),
     pytest.param("txrobot.services.leadership.exceptions", id="services/leadership"),
     pytest.param("txrobot.services.llm.exceptions", id="services/llm"),
+    pytest.param("txrobot.services.remote.exceptions", id="services/remote"),
     pytest.param("txrobot.services.robots.exceptions", id="services/robots"),
     pytest.param("txrobot.llm.exceptions", id="llm"),
     pytest.param("txrobot.llm.evalset.exceptions", id="llm/evalset"),

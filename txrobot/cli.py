@@ -100,6 +100,7 @@ def _parser() -> argparse.ArgumentParser:
         default=os.environ.get("TXROBOT_ROBOT_TLS_CA"),
         help="CA (or self-signed certificate) to trust for TLS; implies --tls (TXROBOT_ROBOT_TLS_CA)",
     )
+    _add_serve(commands)
     demo = commands.add_parser("demo", help="run the thesis' figure 3.6 scenario and report")
     demo.add_argument("--time-scale", type=_positive_float, default=0.02, help="simulated task time factor")
     add_client_commands(commands)
@@ -108,6 +109,44 @@ def _parser() -> argparse.ArgumentParser:
     add_integrate_command(commands)
     add_backup_commands(commands)
     return parser
+
+
+#: The roles of ``txrobot serve`` (txrobot/_serve.py).
+SERVE_ROLES = ("scheduler", "gateway")
+
+
+def _add_serve(commands: argparse._SubParsersAction) -> None:
+    serve = commands.add_parser(
+        "serve", help="run services as separate processes (TXROBOT_BUS_URL=nats://, TXROBOT_DATABASE_URL)"
+    )
+    serve.add_argument(
+        "roles",
+        nargs="+",
+        choices=SERVE_ROLES,
+        metavar="ROLE",
+        help=f"one or more of {', '.join(SERVE_ROLES)}",
+    )
+    serve.add_argument("--host", default=_env("TXROBOT_HOST", "127.0.0.1"), help="API bind address (gateway)")
+    serve.add_argument(
+        "--port", type=int, default=int(_env("TXROBOT_PORT", "8765")), help="API port (0: any)"
+    )
+    serve.add_argument(
+        "--robot-host",
+        default=_env("TXROBOT_ROBOT_HOST", "127.0.0.1"),
+        help="Thrift bind address (scheduler)",
+    )
+    serve.add_argument(
+        "--robot-port", type=int, default=int(_env("TXROBOT_ROBOT_PORT", "9090")), help="Thrift port (0: any)"
+    )
+    serve.add_argument(
+        "--lease-period", type=_positive_float, default=2.0, help="seconds of the scheduler's leader lease"
+    )
+    serve.add_argument(
+        "--rpc-timeout", type=_positive_float, default=10.0, help="seconds a gateway waits for a service"
+    )
+    serve.add_argument(
+        "--no-twin", action="store_true", help="straight-line distances, no twin evaluation (scheduler)"
+    )
 
 
 def _env(name: str, default: str) -> str:
@@ -150,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if asyncio.run(run_figure_3_6(args.time_scale)) else 1
     if args.command == "node":
         from txrobot._node import run_node as run
+    elif args.command == "serve":
+        from txrobot._serve import run_serve as run
     else:
         from txrobot._up import run_up as run
 

@@ -24,7 +24,7 @@ from txrobot.services.evaluation import EvaluationService, PathLengthDistance
 from txrobot.services.eventlog import EventLog, EventLogConfig, LoggedBus
 from txrobot.services.llm import LLMService, LLMServiceConfig
 from txrobot.services.parameters import DEFAULT_LOCATIONS, ParameterService, default_parameters
-from txrobot.services.resource import ResourceConfig, ResourceService
+from txrobot.services.resource import Leadership, ResourceConfig, ResourceService
 from txrobot.services.robots import RobotBridge, RobotCredentials
 from txrobot.services.transaction import (
     AttributeWeight,
@@ -36,6 +36,7 @@ from txrobot.services.trigger import TriggerService
 from txrobot.shared.bus import Bus, InProcessBus
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
+from txrobot.shared.models import RobotPose
 from txrobot.shared.robot import InProcessLink, RobotNode
 from txrobot.shared.store import Store, make_store
 from txrobot.shared.world import WorldView
@@ -72,8 +73,12 @@ class ControlPlane:
         catalogue: Catalogue | None = None,
         credentials: RobotCredentials | None = None,
         store: Store | None = None,
+        leader: Leadership | None = None,
     ) -> None:
-        """``store``: where the state is kept (default: memory, nothing survives the process)."""
+        """``store``: where the state is kept (default: memory, nothing survives the process);
+        ``leader``: the leader lease this plane schedules under (``txrobot serve scheduler``): the
+        resource service grants leases only while it holds, with epochs above every earlier term's."""
+        self._leader = leader
         self.config = config or ControlPlaneConfig()
         self.clock = clock or MonotonicClock()
         self.store = store if store is not None else make_store("memory:")
@@ -93,6 +98,7 @@ class ControlPlane:
             clock=self.clock,
             config=self.config.resource,
             store=self.store,
+            leader=leader,
         )
         self.world = WorldView(self.bus, DEFAULT_LOCATIONS)
         distance: AttributeWeight = (
@@ -140,7 +146,7 @@ class ControlPlane:
             await self.events.start()
         await self.world.start()
         await self.resources.start(parameters=self.bus)
-        await self.resources.restore()
+        await self.resources.restore(term=self._leader.current_term() if self._leader else None)
         await self.parameters.restore()
         if not self.parameters.was_restored("heartbeat.timeout"):  # a value set over the API wins
             await self.parameters.set("heartbeat.timeout", self.config.resource.heartbeat_timeout)
@@ -219,6 +225,18 @@ class ControlPlane:
         await link.start()
         self.links.append(link)
         return link
+
+    async def map_locations(self) -> dict[str, dict[str, float]]:
+        """The map's named locations now (awaitable, as for a plane in another process)."""
+        return {name: dict(place) for name, place in self.world.locations.items()}
+
+    async def robot_pose(self, robot: str) -> RobotPose | None:
+        """The robot's last reported pose, if any."""
+        return self.world.poses.get(robot)
+
+    async def robot_unreachable(self, robot: str) -> str | None:
+        """Why the robot is unreachable, or ``None`` while it is reachable (or unknown)."""
+        return self.resources.unreachable(robot)
 
     async def stop(self) -> None:
         """Stop robots and services; idempotent."""

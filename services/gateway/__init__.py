@@ -2,6 +2,7 @@
 
 from .app import create_app
 from .config import GatewayConfig
+from .plane import PlaneView, RobotPort
 from .server import Gateway
 
-__all__ = ["Gateway", "GatewayConfig", "create_app"]
+__all__ = ["Gateway", "GatewayConfig", "PlaneView", "RobotPort", "create_app"]

@@ -13,13 +13,13 @@ from fastapi import HTTPException, Request
 from ._auth import Principal
 
 if TYPE_CHECKING:
-    from txrobot.system import ControlPlane
+    from .plane import PlaneView
 
 __all__ = ["plane_of", "principal_of", "require_token", "rate_key"]
 
 
-def plane_of(request: Request) -> ControlPlane:
-    """The control plane the app serves."""
+def plane_of(request: Request) -> PlaneView:
+    """The control plane the app serves (in this process or, as a ``RemotePlane``, in another)."""
     return request.app.state.plane
 
 

@@ -65,6 +65,6 @@ async def get_map(request: Request) -> MapView:
         ],
         locations={
             name: {"x_cm": float(p["x_cm"]), "y_cm": float(p["y_cm"])}
-            for name, p in plane_of(request).world.locations.items()
+            for name, p in (await plane_of(request).map_locations()).items()
         },
     )

@@ -30,12 +30,12 @@ async def _robot(request: Request, robot: str) -> Robot:
     plane = plane_of(request)
     resources = await plane.resources.list_resources(robot)
     online = all(r.state is ResourceState.ONLINE for r in resources)
-    unreachable = plane.resources.unreachable(robot)
+    unreachable = await plane.robot_unreachable(robot)
     return Robot(
         id=robot,
         online=online,
         resources=resources,
-        pose=plane.world.poses.get(robot),
+        pose=await plane.robot_pose(robot),
         reachable=unreachable is None,
         reason=unreachable or "",
     )

@@ -37,7 +37,7 @@ from .schemas import Health
 from .websocket import events_socket
 
 if TYPE_CHECKING:
-    from txrobot.system import ControlPlane
+    from .plane import PlaneView
 
 __all__ = ["create_app"]
 
@@ -52,7 +52,7 @@ Errors are JSON `{"error": {"type", "message", "field", "details"}}`.
 """
 
 
-def create_app(plane: ControlPlane, token: str | TokenStore, config: GatewayConfig | None = None) -> FastAPI:
+def create_app(plane: PlaneView, token: str | TokenStore, config: GatewayConfig | None = None) -> FastAPI:
     """An app serving ``plane``'s services to the tokens of ``token`` (a store, or one admin token).
 
     Which role each route needs is the table in ``_roles.py``, applied by :class:`TokenGate`.

@@ -14,7 +14,7 @@ from .app import create_app
 from .config import GatewayConfig
 
 if TYPE_CHECKING:
-    from txrobot.system import ControlPlane
+    from .plane import PlaneView
 
 __all__ = ["Gateway"]
 
@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 class Gateway:
     """Serves ``plane`` (its services as the composition root built them) over HTTP until stopped."""
 
-    def __init__(self, plane: ControlPlane, config: GatewayConfig | None = None) -> None:
+    def __init__(self, plane: PlaneView, config: GatewayConfig | None = None) -> None:
         self.plane = plane
         self.config = config or GatewayConfig()
         self.tokens, self.token, self.token_generated = load_tokens(
@@ -67,7 +67,10 @@ class Gateway:
             **self._tls_options(),
         )
         self._server = uvicorn.Server(uv_config)
-        self._server.install_signal_handlers = lambda: None  # the caller owns the signals
+        # The caller owns the signals. uvicorn >= 0.29 captures them around serve() and raises a
+        # captured SIGINT again as it returns: a second Ctrl-C that cancelled the caller's cleanup.
+        self._server.install_signal_handlers = lambda: None
+        self._server.capture_signals = contextlib.nullcontext  # type: ignore[method-assign]
         self._serving = asyncio.create_task(self._server.serve(), name="gateway-http")
         while not self._server.started:
             if self._serving.done():

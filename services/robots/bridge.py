@@ -254,14 +254,22 @@ class RobotBridge:
             check_struct(resource, _t.Resource, f"resources[{index}]")
         specs = [thrift_to_model(r) for r in resources]
         client = ThriftClient(_t.RobotNode, host, callback_port, timeout=self._node_timeout)
+        early = None
+        if robot not in self._sessions:
+            # Serve the robot's commands before its resources go online: the tick that starts may send
+            # a task at once (a transaction queued for it, e.g. after a restart or a fail-over).
+            early = _Session(self, robot, {spec.id for spec in specs}, client)
         try:
             reason = await self.ping(client, robot)
             registered = await self.resources.register_robot(robot, specs, unreachable=reason)
         except BaseException:
-            client.close()
+            if early is not None:
+                await early.close()  # and its client
+            else:
+                client.close()
             raise
         self._bind(robot)
-        await self._open_session(robot, registered, client, reason)
+        await self._open_session(robot, registered, client, reason, early)
         return [model_to_thrift(r) for r in registered]
 
     @_refusing
@@ -276,6 +284,8 @@ class RobotBridge:
         try:
             if robot.__class__ is not str or robot != current_connection().robot:
                 robot = self._caller(robot)
+            if robot not in self._sessions:  # known from the store, not registered with this process
+                raise UnknownRobot(f"robot {robot!r} is not registered here: register again", robot=robot)
             await self.resources.heartbeat(robot)
         except Exception as exc:
             raise _refusal("heartbeat", exc) from exc
@@ -368,10 +378,17 @@ class RobotBridge:
         return run
 
     async def _open_session(
-        self, robot: str, registered: list[Resource], client: ThriftClient, unreachable: str | None
+        self,
+        robot: str,
+        registered: list[Resource],
+        client: ThriftClient,
+        unreachable: str | None,
+        early: _Session | None = None,
     ) -> None:
         old = self._sessions.pop(robot, None)
-        session = self._sessions[robot] = _Session(self, robot, {r.id for r in registered}, client)
+        session = early or _Session(self, robot, {r.id for r in registered}, client)
+        session.resource_ids = {r.id for r in registered}
+        self._sessions[robot] = session
         if old is not None:
             session.runs |= old.runs  # the node re-registered with runs still going
             await old.close()

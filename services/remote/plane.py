@@ -1,0 +1,106 @@
+"""The control plane across processes: its services served on the bus, and a plane of proxies.
+
+:class:`PlaneServers` serves a control plane's transaction, trigger, resource and parameter
+services and its awaitable reads (the scheduler process); :class:`RemotePlane` is what a gateway in
+another process serves over HTTP instead of a :class:`~txrobot.system.ControlPlane`: the same
+attributes, each a proxy, and the reads awaited over the bus.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from txrobot.shared.bus import Bus
+from txrobot.shared.catalogue import Catalogue, default_catalogue
+from txrobot.shared.models import RobotPose
+
+from .api import SERVICES, ParametersApi, PlaneReadsApi, ResourcesApi, TransactionsApi, TriggersApi
+from .proxy import (
+    DEFAULT_TIMEOUT,
+    RemoteParameters,
+    RemotePlaneReads,
+    RemoteResources,
+    RemoteTransactions,
+    RemoteTriggers,
+)
+from .server import RpcServer
+
+__all__ = ["PlaneServers", "RemotePlane", "ServedPlane"]
+
+
+class ServedPlane(PlaneReadsApi, Protocol):
+    """What :class:`PlaneServers` serves: the services and the plane's reads."""
+
+    @property
+    def transactions(self) -> TransactionsApi: ...
+
+    @property
+    def triggers(self) -> TriggersApi: ...
+
+    @property
+    def resources(self) -> ResourcesApi: ...
+
+    @property
+    def parameters(self) -> ParametersApi: ...
+
+
+class PlaneServers:
+    """One :class:`RpcServer` per service of ``plane`` (names and APIs of :data:`~.api.SERVICES`)."""
+
+    def __init__(self, bus: Bus, plane: ServedPlane) -> None:
+        targets: dict[str, object] = {
+            "transactions": plane.transactions,
+            "triggers": plane.triggers,
+            "resources": plane.resources,
+            "parameters": plane.parameters,
+            "plane": plane,
+        }
+        self.servers = [RpcServer(bus, name, targets[name], api) for name, api in SERVICES.items()]
+
+    async def start(self) -> None:
+        for server in self.servers:
+            await server.start()
+
+    async def close(self) -> None:
+        for server in self.servers:
+            await server.close()
+
+    async def __aenter__(self) -> PlaneServers:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+
+class RemotePlane:
+    """A control plane in another process, as the gateway sees one (``PlaneView``).
+
+    Its services are proxies; the event log, the language model, the chat and the robot port are
+    not here (``None``): the websocket forwards the bus's live events, and ``/llm`` and ``/chat``
+    answer 503. ``bus`` stays the caller's to close.
+    """
+
+    def __init__(
+        self, bus: Bus, *, timeout: float = DEFAULT_TIMEOUT, catalogue: Catalogue | None = None
+    ) -> None:
+        self.bus = bus
+        self.catalogue = catalogue or default_catalogue()
+        self.transactions = RemoteTransactions(bus, timeout=timeout)
+        self.triggers = RemoteTriggers(bus, timeout=timeout)
+        self.resources = RemoteResources(bus, timeout=timeout)
+        self.parameters = RemoteParameters(bus, timeout=timeout)
+        self._reads = RemotePlaneReads(bus, timeout=timeout)
+        self.events = None
+        self.llm = None
+        self.chat = None
+        self.bridge = None
+
+    async def map_locations(self) -> dict[str, dict[str, float]]:
+        return await self._reads.map_locations()
+
+    async def robot_pose(self, robot: str) -> RobotPose | None:
+        return await self._reads.robot_pose(robot)
+
+    async def robot_unreachable(self, robot: str) -> str | None:
+        return await self._reads.robot_unreachable(robot)

@@ -1,0 +1,166 @@
+"""``txrobot serve ROLE [ROLE ...]``: services as separate processes on NATS and PostgreSQL.
+
+Roles:
+
+* ``scheduler``: the transaction, resource, trigger and parameter services (they share leases
+  synchronously, so they stay in one process) and the Thrift robot port. It campaigns for the
+  leader lease ``scheduler`` (a PostgreSQL advisory lock on ``TXROBOT_DATABASE_URL``); a standby
+  waits, and only the leader opens the store, schedules, serves its services on the bus
+  (``rpc.<service>.<method>``) and opens the robot port. A leader that loses the lease stops and
+  exits with status 3, so nothing it does afterwards counts (the resource service refuses its
+  grants anyway: fencing by the term).
+* ``gateway``: REST and the event websocket over a :class:`~txrobot.services.remote.RemotePlane`
+  (the scheduler's services over the bus); any number side by side.
+
+``txrobot up`` keeps running everything in one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import os
+import socket
+import sys
+import uuid
+from collections.abc import Mapping
+
+from txrobot.services.gateway import Gateway, GatewayConfig
+from txrobot.services.leadership import LeaderLease, make_leader_lease
+from txrobot.services.remote import PlaneServers, RemotePlane
+from txrobot.services.robots import RobotCredentials
+from txrobot.services.robots.config import RobotPortConfig
+from txrobot.shared.bus import Bus, BusError, make_bus
+from txrobot.shared.store import make_store
+from txrobot.system import ControlPlane, ControlPlaneConfig
+
+__all__ = ["LEASE_NAME", "LOST_LEASE", "run_serve", "urls"]
+
+#: The leader lease the schedulers campaign for.
+LEASE_NAME = "scheduler"
+#: Exit status of a scheduler that lost its lease (a supervisor restarts it as a standby).
+LOST_LEASE = 3
+
+
+def urls(roles: list[str], environ: Mapping[str, str] | None = None) -> tuple[str, str | None]:
+    """The bus URL (``nats://``) and, for a scheduler, the database URL (``postgresql://``).
+
+    A missing or other URL is a :class:`SystemExit` saying what is needed: separate processes meet
+    only on a network bus and keep their state only in a shared database.
+    """
+    environ = os.environ if environ is None else environ
+    bus = (environ.get("TXROBOT_BUS_URL") or "").strip()
+    if bus.partition("://")[0].lower() not in ("nats", "tls"):
+        raise SystemExit(
+            "txrobot serve: TXROBOT_BUS_URL must name a NATS server (nats://HOST:4222), got "
+            f"{bus or 'nothing'!r}; `txrobot up` runs everything in one process without one"
+        )
+    database = (environ.get("TXROBOT_DATABASE_URL") or "").strip()
+    if "scheduler" not in roles:
+        return bus, None
+    if database.partition("://")[0].lower() not in ("postgresql", "postgres"):
+        raise SystemExit(
+            "txrobot serve: the scheduler needs TXROBOT_DATABASE_URL=postgresql://... (the state every "
+            f"scheduler shares and the leader lease), got {_redacted(database) or 'nothing'!r}"
+        )
+    return bus, database
+
+
+def _redacted(url: str) -> str:
+    scheme, sep, rest = url.partition("://")
+    return f"{scheme}{sep}…@{rest.rpartition('@')[2]}" if "@" in rest else url
+
+
+async def run_serve(args: argparse.Namespace) -> int:
+    """Run the roles until cancelled (SIGTERM, Ctrl-C) or until one of them ends; its status."""
+    roles = list(dict.fromkeys(args.roles))
+    bus_url, database_url = urls(roles)
+    work = []
+    if "scheduler" in roles:
+        assert database_url is not None
+        work.append(asyncio.create_task(_scheduler(args, bus_url, database_url), name="scheduler"))
+    if "gateway" in roles:
+        work.append(asyncio.create_task(_gateway(args, bus_url), name="gateway"))
+    try:
+        done, _ = await asyncio.wait(work, return_when=asyncio.FIRST_COMPLETED)
+        return max(task.result() for task in done)
+    finally:
+        for task in work:
+            task.cancel()
+        for task in work:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        print(f"txrobot serve: {' '.join(roles)} stopped", flush=True)
+
+
+async def _open_bus(url: str) -> Bus:
+    try:
+        return await make_bus(url)
+    except (ValueError, BusError) as exc:
+        raise SystemExit(f"txrobot serve: TXROBOT_BUS_URL: {exc}") from exc
+
+
+async def _scheduler(args: argparse.Namespace, bus_url: str, database_url: str) -> int:
+    holder = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+    try:
+        lease = await make_leader_lease(database_url, LEASE_NAME, holder, period=args.lease_period)
+    except Exception as exc:  # unreachable or refused: say so instead of a traceback
+        raise SystemExit(f"txrobot serve: the leader lease on TXROBOT_DATABASE_URL: {exc!r}") from exc
+    try:
+        print(f"txrobot serve: scheduler {holder} standing by for the lease", flush=True)
+        term = await lease.acquire()
+        print(f"txrobot serve: scheduler {holder} leads (term {term})", flush=True)
+        return await _lead(args, lease, bus_url, database_url)
+    finally:
+        await lease.close()
+
+
+async def _lead(args: argparse.Namespace, lease: LeaderLease, bus_url: str, database_url: str) -> int:
+    config = ControlPlaneConfig(twin=not args.no_twin)
+    gateway_config = GatewayConfig()
+    plane = ControlPlane(
+        config=config,
+        bus=await _open_bus(bus_url),
+        store=make_store(database_url),
+        credentials=RobotCredentials.from_environment(gateway_config.state_dir),
+        leader=lease,
+    )
+    keeping = asyncio.create_task(lease.keep(), name="scheduler-lease")
+    try:
+        await plane.start()
+        robot_port = RobotPortConfig()
+        bridge = await plane.serve_robots(
+            args.robot_host,
+            args.robot_port,
+            tls=robot_port.server_tls(),
+            authenticate=robot_port.authenticate,
+        )
+        async with PlaneServers(plane.bus, plane):
+            print(
+                f"txrobot serve: scheduler serving; robot nodes connect over Thrift to "
+                f"{args.robot_host}:{bridge.port}",
+                flush=True,
+            )
+            await keeping  # returns once the lease is lost
+        print("txrobot serve: scheduler lost the lease; stopping", file=sys.stderr, flush=True)
+        return LOST_LEASE
+    finally:
+        keeping.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await keeping
+        await plane.stop()
+
+
+async def _gateway(args: argparse.Namespace, bus_url: str) -> int:
+    bus = await _open_bus(bus_url)
+    try:
+        config = GatewayConfig(host=args.host, port=args.port)
+        async with Gateway(RemotePlane(bus, timeout=args.rpc_timeout), config) as gateway:
+            print(f"txrobot serve: gateway API at {gateway.url}", flush=True)
+            if gateway.token_generated:
+                print(f"txrobot serve: generated API token (shown once): {gateway.token}", flush=True)
+            await asyncio.Event().wait()
+    finally:
+        await bus.close()
+    return 0
