@@ -16,10 +16,22 @@
 # (TXROBOT_DATABASE_URL). Its password is TXROBOT_DB_PASSWORD, default
 # `txrobot`: set your own in the environment or .env before the first start
 # (postgres sets it once, when it creates the volume).
+#
+# The profile `distributed` (docs/deployment.md, "The distributed profile") runs the
+# same system as `txrobot serve` processes on a NATS bus instead: nats, a scheduler
+# service with two replicas (leader and standby) behind one robot address
+# (robot-port), two gateways and two simulated Loomos (node-1, node-2). The default
+# services have no profile, so Compose would start them as well: name the profile's
+# services, and run one deployment at a time (they share the database, the state
+# volume and the host ports):
+#
+#   docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 node-1 node-2
+#   docker compose --profile distributed down
 
 x-txrobot-image: &txrobot-image
-  # One image for all three services: the gateway by default, `txrobot node`
-  # for the robot nodes. Built once; the later builds are cache hits.
+  # One image for every txrobot service: the gateway by default, `txrobot node`
+  # for the robot nodes, `txrobot serve` in the profile `distributed`. Built
+  # once; the later builds are cache hits.
   build: .
   image: ${TXROBOT_IMAGE:-txrobot:local}
 
@@ -124,9 +136,171 @@ services:
     # Not published: only the gateway reaches it, on the compose network.
     restart: unless-stopped
 
+  # --- profile `distributed`: `txrobot serve` processes on NATS (docs/deployment.md) ---------
+
+  nats:
+    image: nats:2.15-alpine
+    profiles: [distributed]
+    # JetStream on (-js), its store in the txrobot-nats volume, monitoring on 8222 for the check.
+    command: ["nats-server", "-js", "-sd", "/data", "-m", "8222"]
+    volumes:
+      - txrobot-nats:/data
+    healthcheck:
+      # Healthy once the server and JetStream answer (busybox wget: the alpine image has no curl).
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:8222/healthz"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+      start_period: 10s
+    # Not published: the services reach it on the compose network.
+    restart: unless-stopped
+
+  robot-port:
+    # The one robot address: both scheduler replicas run in this container's network
+    # namespace, only the leader listens on 9090, so robot-port:9090 (and the published port)
+    # follows the leader. It runs nothing but sleep, so it outlives every scheduler.
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["sleep", "infinity"]
+    init: true  # sleep as PID 1 would ignore SIGTERM
+    ports:
+      # Thrift RobotGateway of the leading scheduler; the same host port as the default profile's.
+      - "${TXROBOT_ROBOT_PUBLISH:-9090}:9090"
+    healthcheck:
+      # Healthy while a scheduler leads: its robot port accepts connections (Thrift, no HTTP).
+      test:
+        - CMD
+        - python
+        - -c
+        - "import socket; socket.create_connection(('127.0.0.1', 9090), timeout=4).close()"
+      interval: 5s
+      timeout: 5s
+      retries: 3
+      # The leader opens the port once nats and postgres are healthy and the state is restored.
+      start_period: 60s
+    restart: unless-stopped
+
+  scheduler:
+    # Leader and standby (the leader lease is a PostgreSQL advisory lock); a deposed leader
+    # exits with status 3 and comes back as the standby.
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "serve", "scheduler", "--robot-host", "0.0.0.0"]
+    deploy:
+      replicas: 2
+    network_mode: service:robot-port
+    environment:
+      TXROBOT_BUS_URL: nats://nats:4222
+      TXROBOT_DATABASE_URL: postgresql://txrobot:${TXROBOT_DB_PASSWORD:-txrobot}@postgres:5432/txrobot
+      TXROBOT_ROBOT_SECRETS: /run/secrets/robot-secrets
+    secrets:
+      - robot-secrets
+    volumes:
+      - txrobot-state:/var/lib/txrobot
+    depends_on:
+      nats:
+        condition: service_healthy
+      postgres:
+        condition: service_healthy
+      robot-port:
+        condition: service_started
+    healthcheck:
+      # No HTTP here, and a standby has no port at all: robot-port's check is the leader's.
+      disable: true
+    restart: unless-stopped
+
+  gateway-1:
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "serve", "gateway", "--host", "0.0.0.0"]
+    environment: &gateway-environment
+      TXROBOT_BUS_URL: nats://nats:4222
+      # Empty: gateway-1 generates a token once into the state volume, gateway-2 reads it.
+      TXROBOT_TOKEN: ${TXROBOT_TOKEN:-}
+    ports:
+      # REST API and websocket; the same host port as the default profile's gateway.
+      - "${TXROBOT_API_PUBLISH:-8765}:8765"
+    volumes:
+      - txrobot-state:/var/lib/txrobot
+    depends_on:
+      nats:
+        condition: service_healthy
+      robot-port:
+        condition: service_started
+    healthcheck: &gateway-healthcheck
+      # Healthy while it answers /health, which asks the leading scheduler over the bus.
+      test:
+        - CMD
+        - python
+        - -c
+        - "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8765/health', timeout=4)"
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 60s
+    restart: unless-stopped
+
+  gateway-2:
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "serve", "gateway", "--host", "0.0.0.0"]
+    environment: *gateway-environment
+    ports:
+      - "${TXROBOT_API_PUBLISH_2:-8766}:8765"
+    volumes:
+      - txrobot-state:/var/lib/txrobot
+    depends_on:
+      # After gateway-1: a token it generated is in the state volume before gateway-2 reads it.
+      gateway-1:
+        condition: service_healthy
+    healthcheck: *gateway-healthcheck
+    restart: unless-stopped
+
+  node-1:
+    # The simulated Loomo loomo-1, registered at the leader's robot port.
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "node", "--x", "250", "--y", "250"]
+    environment:
+      <<: *node-environment
+      TXROBOT_GATEWAY: robot-port:9090
+      TXROBOT_ADVERTISE: node-1
+      TXROBOT_API: http://gateway-1:8765
+    secrets:
+      - robot-secrets
+    depends_on:
+      robot-port:
+        condition: service_healthy
+      gateway-1:
+        condition: service_healthy
+    healthcheck: *node-healthcheck
+    restart: unless-stopped
+
+  node-2:
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "node", "--x", "750", "--y", "750"]
+    environment:
+      <<: *node-environment
+      TXROBOT_ROBOT: loomo-2
+      TXROBOT_GATEWAY: robot-port:9090
+      TXROBOT_ADVERTISE: node-2
+      TXROBOT_API: http://gateway-2:8765
+    secrets:
+      - robot-secrets
+    depends_on:
+      robot-port:
+        condition: service_healthy
+      gateway-2:
+        condition: service_healthy
+    healthcheck: *node-healthcheck
+    restart: unless-stopped
+
 volumes:
   txrobot-state:
   txrobot-db:
+  # The distributed profile's NATS JetStream store.
+  txrobot-nats:
 
 secrets:
   robot-secrets:
