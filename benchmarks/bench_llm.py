@@ -13,7 +13,12 @@ Engines (issue 17), one run, the same merged GGUF, the same thread count:
   ready" and its resident memory (``--up``);
 * a stop during a cold warm-up (``--stop``): how long ``aclose`` takes while
   the ~2,400-token prefix is being computed, against the computation it used
-  to wait for, and ``txrobot up`` stopped by SIGTERM in that state.
+  to wait for, and ``txrobot up`` stopped by SIGTERM in that state;
+* llama_cpp builds side by side (``--builds LABEL=PYTHONPATH,...``, e.g. one
+  built with ``-DGGML_OPENMP=OFF`` into a folder of its own), with
+  ``--build-threads``/``--build-batch``: the greedy choice from the main and
+  from a worker thread, and three choices, one fresh process
+  (``_llama_probe.py``) per round and variant.
 
 The issue-5 sections (transformers engine: each guide's speed and compile,
 whitespace, prefix reuse) run with ``--guides``.
@@ -30,6 +35,7 @@ whitespace, prefix reuse) run with ``--guides``.
   (computed) and warm (reused).
 
     .venv/bin/python benchmarks/bench_llm.py [--threads 2] [--eval] [--startup] [--up] [--stop] [--guides]
+    .venv/bin/python benchmarks/bench_llm.py --builds "OpenMP=,no OpenMP=/tmp/noomp" --build-threads 2,1
 """
 
 from __future__ import annotations
@@ -563,6 +569,15 @@ def main() -> None:
     parser.add_argument("--max-tokens", type=int, default=96, help="--guides: tokens per answer")
     parser.add_argument("--skip-whitespace", action="store_true", help="--guides: skip compact/free")
     parser.add_argument(
+        "--builds",
+        help="only compare llama_cpp builds, each in its own processes (LABEL=PYTHONPATH,...; an empty "
+        "path: the venv's own): greedy choice from the main and a worker thread, three choices",
+    )
+    parser.add_argument(
+        "--build-threads", default="2", help="--builds: thread counts to try ('default': the engine's tuner)"
+    )
+    parser.add_argument("--build-batch", default="", help="--builds: n_batch values to try beside 512")
+    parser.add_argument(
         "--choices-only",
         action="store_true",
         help="only the time to the first and to all three choices: both orders, and through the service",
@@ -570,6 +585,9 @@ def main() -> None:
     args = parser.parse_args()
     print(machine_line())
     print(load_line("start"))
+    if args.builds is not None:
+        _builds(args)
+        return
     schema = response_schema(bounded=True, locations=Environment.of(DEFAULT_LOCATIONS).locations)
     started = time.perf_counter()
     llama = LlamaCppBackend(LocalModelConfig(threads=args.threads))
@@ -630,6 +648,53 @@ def main() -> None:
     print(f"this process: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
     if args.guides:
         _issue5(args)
+    print(load_line("end"))
+
+
+def _builds(args) -> None:
+    """Issue 17, fifth run: llama_cpp builds (and thread counts, batch sizes) side by side, one fresh
+    process per round and variant, the variants interleaved (every other round in reverse order)."""
+    builds = [item.rpartition("=")[::2] for item in args.builds.split(",")]  # LABEL may hold "="
+    threads = [None if t == "default" else int(t) for t in args.build_threads.split(",")]
+    batches = [512, *(int(b) for b in filter(None, args.build_batch.split(",")))]
+    variants = [(label, path, t, b) for label, path in builds for t in threads for b in batches]
+    runs: dict[tuple, list[dict]] = {v: [] for v in variants}
+    probe = str(Path(__file__).with_name("_llama_probe.py"))
+    for round_ in range(args.reps):
+        for variant in variants if round_ % 2 == 0 else variants[::-1]:
+            label, path, t, b = variant
+            env = dict(os.environ)
+            env["PYTHONPATH"] = os.pathsep.join(filter(None, [path, env.get("PYTHONPATH", "")]))
+            options = json.dumps({"threads": t, "n_batch": b if b != 512 else None, "reps": 1})
+            out = subprocess.run(
+                [sys.executable, probe, options], env=env, capture_output=True, text=True, check=True,
+                timeout=900,
+            )  # fmt: skip
+            runs[variant].append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(load_line(f"after round {round_ + 1}"))
+    base = variants[0]
+
+    def med(variant, key: str) -> float:
+        return median(x for run in runs[variant] for x in run[key])
+
+    rows = []
+    for variant in variants:
+        label, _, t, b = variant
+        openmp = {run["openmp"] for run in runs[variant]}
+        main_s, worker, three = med(variant, "main"), med(variant, "worker"), med(variant, "three")
+        rows.append([
+            label, "on" if openmp == {True} else "off" if openmp == {False} else "?",
+            "tuner" if t is None else t, b, main_s, worker, worker / main_s, three,
+            worker / med(base, "worker"), three / med(base, "three"),
+        ])  # fmt: skip
+    tokens = sorted({n for v in variants for run in runs[v] for n in run["tokens"].values()})
+    print_table(
+        ["build", "OpenMP", "threads", "n_batch", "greedy main s", "greedy worker s", "worker/main",
+         "three s", "worker vs base", "three vs base"], rows,
+        formats=[None, None, None, None, ".2f", ".2f", ".2f", ".2f", ".2f", ".2f"],
+        title=f"llama_cpp builds, guided, medians of {args.reps} rounds x 2 requests "
+        f"(greedy tokens {tokens}); base = the first row",
+    )  # fmt: skip
     print(load_line("end"))
 
 
