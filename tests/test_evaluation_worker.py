@@ -13,6 +13,7 @@ import uuid
 from collections.abc import AsyncIterator, Sequence
 
 import pytest
+from _llm_fakes import KITCHEN, ScriptedBackend
 
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.services.evaluation import (
@@ -111,6 +112,17 @@ async def test_two_workers_share_the_requests(plane, two_loomos, connect):
     assert all(verdict.passed for verdict in verdicts)
     assert sum(s.served for s in services) == 24
     assert all(s.served for s in services)  # NATS picks one at random per request: both took some
+
+
+async def test_the_llm_service_checks_a_chosen_plan_on_a_worker(plane, two_loomos, connect):
+    served = Counted(plane.evaluation)
+    evaluator = RemoteEvaluator(await connect(), timeout=30)
+    service = plane.add_llm(ScriptedBackend([KITCHEN], cycle=True), evaluator=evaluator)
+    async with workers([await connect()], [served]):
+        record = await service.request("drive to the kitchen")
+        execution = await service.choose(record.id, 0)
+    assert execution.executed and execution.verdict is not None and execution.verdict.passed
+    assert served.served == 1  # on the worker, not in the plane
 
 
 async def test_a_remote_verdict_is_the_local_one(plane, two_loomos, connect):

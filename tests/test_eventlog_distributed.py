@@ -8,7 +8,6 @@ subject prefix (hence a log stream) of its own.
 from __future__ import annotations
 
 import asyncio
-import inspect
 import json
 import uuid
 from collections.abc import AsyncIterator
@@ -27,7 +26,6 @@ from txrobot.services.eventlog import (
     event_log_for,
 )
 from txrobot.services.gateway import Gateway, GatewayConfig
-from txrobot.services.gateway import websocket as websocket_module
 from txrobot.services.remote import RemotePlane
 from txrobot.shared.bus import InProcessBus, NatsBus, Subscription
 from txrobot.shared.store import EventsExpired, make_store
@@ -219,8 +217,7 @@ async def test_a_bad_id_is_refused(two, after, message):
 async def _gateway(url: str, prefix: str, state_dir) -> tuple[Gateway, _Process]:
     """A gateway process as ``txrobot serve gateway`` builds it: a RemotePlane whose bus is logged."""
     process = await _process(url, prefix)
-    plane = RemotePlane(process.bus)
-    plane.events = process.log  # what H1's serve wiring sets (see docs/architecture.md)
+    plane = RemotePlane(process.bus, events=process.log)
     gateway = Gateway(plane, GatewayConfig(port=0, robot_port=0, token=TOKEN, state_dir=state_dir))
     await gateway.start()
     return gateway, process
@@ -235,19 +232,7 @@ async def _ws_events(ws, count: int) -> list[dict]:
     return got
 
 
-# The websocket must take its replay bound from ``log.horizon()`` (asked after its subscription),
-# not from ``log.last_id``: a two-line change in services/gateway/websocket.py (H1's). Until it is
-# made this test fails (events published between the gateway's start and the resume are lost), and
-# is expected to; remove the marker with the change.
-_WS_USES_HORIZON = "log.horizon()" in inspect.getsource(websocket_module)
-
-
-@pytest.mark.xfail(
-    not _WS_USES_HORIZON, strict=True, reason="services/gateway/websocket.py does not use log.horizon() yet"
-)
-async def test_a_websocket_resumes_on_the_other_gateway_with_every_event_once_in_order(
-    nats_server, tmp_path
-):
+async def test_a_websocket_resumes_on_the_other_gateway_with_every_event_once_in_order(nats_server, tmp_path):
     prefix = f"t{uuid.uuid4().hex[:12]}"
     one, first_process = await _gateway(nats_server, prefix, tmp_path / "one")
     two, second_process = await _gateway(nats_server, prefix, tmp_path / "two")

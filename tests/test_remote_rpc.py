@@ -20,6 +20,7 @@ from txrobot.services.exceptions import (
     InvalidArgument,
     InvalidParameterValue,
     InvalidTransition,
+    ServiceError,
     UnknownParameter,
     UnknownResource,
     UnknownTaskKind,
@@ -37,6 +38,8 @@ from txrobot.services.remote import (
     RpcServer,
     ServiceUnreachable,
     TransactionsApi,
+    decode_error,
+    encode_error,
 )
 from txrobot.services.resource import ResourceService
 from txrobot.services.transaction import TransactionService
@@ -250,6 +253,44 @@ async def test_an_unexpected_failure_of_the_method_is_a_remote_failure(buses):
         await _flush(server_bus)
         with pytest.raises(RemoteFailure, match="RuntimeError: a bug"):
             await RemoteTransactions(client_bus, timeout=5).get("tx-1")
+
+
+@pytest.mark.parametrize(
+    ("data", "kind", "message"),
+    [
+        pytest.param(
+            {"types": ["x.Gone", "txrobot.services.exceptions.InvalidArgument"], "message": "m"},
+            InvalidArgument,
+            "m",
+            id="an-unknown-class-as-its-known-base",
+        ),
+        pytest.param(
+            {"types": ["builtins.ValueError", "builtins.Exception"], "message": "not a service error"},
+            RemoteFailure,
+            "not a service error",
+            id="a-builtin-is-no-service-error",
+        ),
+        pytest.param(
+            {"types": ["os.system"], "message": "m"}, RemoteFailure, "m", id="a-name-is-never-imported"
+        ),
+        pytest.param(["not", "an", "error"], RemoteFailure, "a malformed error answer", id="malformed"),
+    ],
+)
+def test_an_error_answer_is_raised_as_a_service_error_the_caller_knows(data, kind, message):
+    error = decode_error(data, within=ServiceError, fallback=RemoteFailure)
+    assert type(error) is kind and message in error.message
+
+
+def test_an_error_crosses_with_its_class_and_context():
+    sent = UnknownTransaction("no transaction 'tx-1'", transaction="tx-1", at=object())
+    data = encode_error(sent)
+    assert data["types"][:2] == [
+        "txrobot.services.exceptions.UnknownTransaction",
+        "txrobot.services.exceptions.NotFound",
+    ]
+    error = decode_error(data, within=ServiceError, fallback=RemoteFailure)
+    assert type(error) is UnknownTransaction and error.transaction == "tx-1"
+    assert error.context["at"].startswith("<object")  # not JSON: as text
 
 
 def test_a_server_refuses_a_target_that_lacks_a_served_method():

@@ -3,12 +3,15 @@
 Real processes on loopback: a nats-server, the embedded PostgreSQL, ``txrobot serve scheduler``,
 two ``txrobot serve gateway`` and a ``txrobot node`` (a FakeLoomo over Thrift). A transaction
 submitted through one gateway is read through the other, its events reach a websocket on the other,
-and the robot runs it. Then fail-over: two schedulers, the leader SIGKILLed, the standby leads and a
+and the robot runs it; both gateways page one event history (the bus's JetStream stream) and a
+websocket resumes on either. Two ``txrobot serve evaluation`` workers share twin evaluations of the
+scheduler's world. Then fail-over: two schedulers, the leader SIGKILLed, the standby leads and a
 transaction queued before the kill still runs. Every process is killed at the end of its test.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 import os
@@ -28,6 +31,11 @@ from typing import Any
 import httpx
 import pytest
 from websockets.sync.client import connect as ws_connect
+
+from txrobot.services.evaluation import EVALUATION_TOPIC, RemoteEvaluator
+from txrobot.services.exceptions import InvalidArgument
+from txrobot.shared.bus import make_bus
+from txrobot.shared.failures import FailureCode
 
 import _nats
 import _postgres
@@ -249,6 +257,7 @@ def test_a_transaction_submitted_through_one_gateway_is_seen_through_the_other_a
             e["payload"]["transaction"]["state"] for e in events if e["type"].startswith("transaction.")
         ]
         assert states == ["queued", "running", "finished"]
+        _one_history_on_both_gateways(a, b, url_b, tx_id, events)
         done = b.get(f"/transactions/{tx_id}").json()
         assert done["state"] == "finished" and done["task_lists"][0]["tasks"][0]["status"] == "succeeded"
         missing = b.get("/transactions/tx-999")
@@ -262,6 +271,53 @@ def test_a_transaction_submitted_through_one_gateway_is_seen_through_the_other_a
         process.expect(r"stopped", 5)
 
 
+def _page(client: httpx.Client) -> list[dict[str, Any]]:
+    response = client.get("/events", params={"after": 0, "limit": 1000})
+    assert response.status_code == 200, response.text
+    return response.json()["events"]
+
+
+def _of(tx_id: str, events: list[dict[str, Any]]) -> list[tuple[int, str, str]]:
+    """The (id, type, state) of ``tx_id``'s transaction events."""
+    return [
+        (e["id"], e["type"], e["payload"]["transaction"]["state"])
+        for e in events
+        if e["type"].startswith("transaction.") and e["payload"].get("transaction", {}).get("id") == tx_id
+    ]
+
+
+def _one_history_on_both_gateways(
+    a: httpx.Client, b: httpx.Client, url_b: str, tx_id: str, live: list[dict[str, Any]]
+) -> None:
+    """GET /events pages one history on both gateways, with the ids the websocket got live, and a
+    websocket on B resuming after the transaction's first event gets the rest once, in order."""
+    page_a, page_b = _page(a), _page(b)
+    seen_a, seen_b = ([(e["id"], e["type"], e["payload"]) for e in page] for page in (page_a, page_b))
+    assert seen_b[: len(seen_a)] == seen_a  # B may page a later event (a lease freed after the end)
+    ids = [e["id"] for e in page_b]
+    assert ids == sorted(set(ids))  # rising, never twice
+    ours = _of(tx_id, page_b)
+    assert [state for *_, state in ours] == ["queued", "running", "finished"]
+    assert ours == _of(tx_id, live)  # the ids the scheduler's events carried live, through B
+
+    topics = ("transaction.", "PersonFall")
+    after = ours[0][0]
+    rest = [(e["id"], e["type"]) for e in page_b if e["id"] > after and e["type"].startswith(topics)]
+    query = f"/ws?token={TOKEN}&topics=transaction.*,PersonFall&after={after}"
+    resume = url_b.replace("http", "ws", 1) + query
+    with ws_connect(resume) as ws:
+        assert json.loads(ws.recv(timeout=10))["op"] == "subscribed"
+        replayed = _events_until(ws, lambda e: e["id"] == ours[-1][0], 10)
+        assert all(e.get("replayed") for e in replayed)
+        fall = a.post("/events", json={"type": "PersonFall", "payload": {"x_cm": 2.0}})  # on A: live on B
+        assert fall.status_code == 202, fall.text
+        later = _events_until(ws, lambda e: e["id"] == fall.json()["seq"], 10)
+        ws.send(json.dumps({"op": "ping"}))
+        assert json.loads(ws.recv(timeout=10))["op"] == "pong"  # nothing more came (no repeat)
+    got = [(e["id"], e["type"]) for e in replayed + later]
+    assert got == [*rest, (fall.json()["seq"], "PersonFall")]
+
+
 def test_a_gateway_without_a_scheduler_answers_503_at_once(processes, env):
     _, url = _gateway(processes, env, "gw")
     with httpx.Client(base_url=url, headers=AUTH, timeout=10) as client:
@@ -269,6 +325,38 @@ def test_a_gateway_without_a_scheduler_answers_503_at_once(processes, env):
     assert response.status_code == 503
     assert response.json()["error"]["type"] == "ServiceUnreachable"
     assert "the transactions service did not answer list" in response.json()["error"]["message"]
+
+
+def test_a_gateway_on_a_server_without_jetstream_stops_with_a_message(processes, env):
+    port = _free_port()
+    server = subprocess.Popen(
+        [_nats._binary(), "-a", "127.0.0.1", "-p", str(port)],  # no -js
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        _until(lambda: _listening(port), 10, "nats-server listening")
+        gateway = processes(
+            "gw",
+            "serve",
+            "gateway",
+            "--port",
+            "0",
+            env={**env, "TXROBOT_BUS_URL": f"nats://127.0.0.1:{port}"},
+        )
+        gateway.expect(r"the event log stream on TXROBOT_BUS_URL: .*needs JetStream")
+        assert gateway.proc.wait(timeout=START_S) == 1
+        gateway.expect(r"gateway stopped", 5)
+        assert not any("Traceback" in line for line in gateway.lines)
+    finally:
+        server.kill()
+        server.wait(timeout=10)
+
+
+def _listening(port: int) -> bool:
+    with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+        return True
+    return False
 
 
 @pytest.mark.parametrize(
@@ -322,3 +410,41 @@ def test_the_standby_scheduler_takes_over_and_a_queued_transaction_still_runs(pr
         aborted = client.get(f"/transactions/{long['id']}").json()
         assert aborted["state"] == "aborted" and aborted["reason"] == "gateway restarted"
     assert second.terminate() == 0
+
+
+async def _evaluate_on_the_workers(bus_url: str, count: int) -> list[tuple[str, dict[str, Any]]]:
+    """``count`` evaluations of a talk on loomo-1 at once, straight on the bus: (worker, verdict)."""
+    bus = await make_bus(bus_url)
+    try:
+        payload = {"transaction": _talk("evaluated", "twin"), "triggers": []}
+        answers = await asyncio.gather(
+            *(bus.request(EVALUATION_TOPIC, payload, timeout=60) for _ in range(count))
+        )
+        nowhere = {"kind": "LoomoDrive", "parameters": {"location": "nowhere"}}
+        refused = await RemoteEvaluator(bus, timeout=60).evaluate({"task_lists": [{"tasks": [nowhere]}]})
+        assert not refused.passed and refused.reasons[0].code is FailureCode.UNKNOWN_LOCATION
+        with pytest.raises(InvalidArgument, match="nothing to evaluate"):  # the worker's error, as it is
+            await RemoteEvaluator(bus, timeout=60).evaluate()
+    finally:
+        await bus.close()
+    return [(answer.source, answer.payload["verdict"]) for answer in answers]
+
+
+@pytest.mark.timeout(240)
+def test_two_evaluation_processes_share_the_evaluations_on_the_schedulers_world(processes, env):
+    robot_port = _free_port()
+    scheduler = _scheduler(processes, env, "scheduler", robot_port)
+    scheduler.expect(r"robot nodes connect over Thrift")
+    early = processes("eval-1", "serve", "evaluation", env=env)  # sees the node's pose live
+    early.expect(r"evaluation worker (\S+) serving")
+    _node(processes, env, robot_port, "0.01")
+    late = processes("eval-2", "serve", "evaluation", env=env)  # reads it from the scheduler
+    late.expect(r"evaluation worker (\S+) serving")
+    answers = asyncio.run(_evaluate_on_the_workers(env["TXROBOT_BUS_URL"], 24))
+    for worker, verdict in answers:
+        assert verdict["passed"], (worker, verdict)
+        assert verdict["assignment"] == {"tx.0": "loomo-1"}
+    # A queue group: each request went to one of them, and with 24 both got some (p = 2**-23 else).
+    assert len({worker for worker, _ in answers}) == 2
+    for process in (late, early):
+        assert process.terminate() == 0, process.lines[-20:]

@@ -10,7 +10,12 @@ Roles:
   exits with status 3, so nothing it does afterwards counts (the resource service refuses its
   grants anyway: fencing by the term).
 * ``gateway``: REST and the event websocket over a :class:`~txrobot.services.remote.RemotePlane`
-  (the scheduler's services over the bus); any number side by side.
+  (the scheduler's services over the bus) and the event log of the bus's JetStream stream (one
+  history for every process: ``GET /events`` and ``/ws?after=ID`` on any gateway); any number side
+  by side.
+* ``evaluation``: a twin-evaluation worker in the queue group ``evaluation``
+  (:mod:`txrobot._serve_evaluation`): each request goes to one of however many run, against the
+  scheduler's world (poses from the bus, resources and locations over RPC); any number side by side.
 
 ``txrobot up`` keeps running everything in one process.
 """
@@ -24,8 +29,10 @@ import os
 import socket
 import sys
 import uuid
-from collections.abc import Mapping
+from collections.abc import Coroutine, Mapping
+from typing import Any
 
+from txrobot.services.eventlog import EventLog, EventLogConfig, LoggedBus, StreamEventLog, event_log_for
 from txrobot.services.gateway import Gateway, GatewayConfig
 from txrobot.services.leadership import LeaderLease, make_leader_lease
 from txrobot.services.remote import PlaneServers, RemotePlane
@@ -79,9 +86,11 @@ async def run_serve(args: argparse.Namespace) -> int:
     work = []
     if "scheduler" in roles:
         assert database_url is not None
-        work.append(asyncio.create_task(_scheduler(args, bus_url, database_url), name="scheduler"))
+        work.append(asyncio.create_task(_stops(_scheduler(args, bus_url, database_url)), name="scheduler"))
     if "gateway" in roles:
-        work.append(asyncio.create_task(_gateway(args, bus_url), name="gateway"))
+        work.append(asyncio.create_task(_stops(_gateway(args, bus_url)), name="gateway"))
+    if "evaluation" in roles:
+        work.append(asyncio.create_task(_stops(_evaluation(args, bus_url)), name="evaluation"))
     try:
         done, _ = await asyncio.wait(work, return_when=asyncio.FIRST_COMPLETED)
         return max(task.result() for task in done)
@@ -92,6 +101,19 @@ async def run_serve(args: argparse.Namespace) -> int:
             with contextlib.suppress(asyncio.CancelledError):
                 await task
         print(f"txrobot serve: {' '.join(roles)} stopped", flush=True)
+
+
+async def _stops(role: Coroutine[Any, Any, int]) -> int:
+    """``role``'s status; a :class:`SystemExit` it raises (a bad URL, no JetStream) printed, status 1.
+
+    Caught inside the role's own task: asyncio re-raises a SystemExit out of the event loop from
+    the task that raised it, and the other roles would be torn down without their cleanup.
+    """
+    try:
+        return await role
+    except SystemExit as exc:
+        print(exc, file=sys.stderr, flush=True)
+        return exc.code if isinstance(exc.code, int) else 1
 
 
 async def _open_bus(url: str) -> Bus:
@@ -154,13 +176,64 @@ async def _lead(args: argparse.Namespace, lease: LeaderLease, bus_url: str, data
 
 async def _gateway(args: argparse.Namespace, bus_url: str) -> int:
     bus = await _open_bus(bus_url)
+    logged: Bus = bus
+    events: EventLog | StreamEventLog | None = None
     try:
+        logged, events = await _with_event_log(bus)
         config = GatewayConfig(host=args.host, port=args.port)
-        async with Gateway(RemotePlane(bus, timeout=args.rpc_timeout), config) as gateway:
+        plane = RemotePlane(logged, timeout=args.rpc_timeout, events=events)
+        async with Gateway(plane, config) as gateway:
             print(f"txrobot serve: gateway API at {gateway.url}", flush=True)
             if gateway.token_generated:
                 print(f"txrobot serve: generated API token (shown once): {gateway.token}", flush=True)
             await asyncio.Event().wait()
     finally:
+        await logged.close()  # and the bus under it
+        if events is not None:
+            await events.stop()
+    return 0
+
+
+async def _with_event_log(bus: Bus) -> tuple[Bus, EventLog | StreamEventLog | None]:
+    """``bus`` logged into the event log of its JetStream stream (the store is unused), and the log.
+
+    ``GET /events`` pages the one history every process publishes, a websocket resumes with
+    ``after=ID`` on any gateway, and the gateway's own publishes (``POST /events``, the websocket's)
+    are numbered in it too.
+    """
+    events = event_log_for(make_store("memory:"), bus, EventLogConfig())
+    if events is None:  # not a NatsBus: live events only
+        return bus, None
+    try:
+        await events.start()
+    except BusError as exc:  # e.g. a nats-server without JetStream (-js)
+        raise SystemExit(
+            f"txrobot serve: the event log stream on TXROBOT_BUS_URL: {exc} (it needs JetStream: "
+            "nats-server -js)"
+        ) from exc
+    return LoggedBus(bus, events), events
+
+
+async def _evaluation(args: argparse.Namespace, bus_url: str) -> int:
+    from txrobot._serve_evaluation import evaluation_worker  # loads the twin (MuJoCo): this role only
+
+    bus = await _open_bus(bus_url)
+    started = asyncio.Event()
+    name = f"evaluation.{socket.gethostname()}-{os.getpid()}"
+    worker = asyncio.create_task(
+        evaluation_worker(bus, timeout=args.rpc_timeout, started=started, source=name)
+    )
+    try:
+        waiting = asyncio.create_task(started.wait())
+        await asyncio.wait({worker, waiting}, return_when=asyncio.FIRST_COMPLETED)
+        waiting.cancel()
+        if started.is_set():
+            print(f"txrobot serve: evaluation worker {name} serving (queue group 'evaluation')", flush=True)
+        await worker  # until cancelled; a failure to build the service ends the role with it
+    finally:
+        if not worker.done():
+            worker.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await worker
         await bus.close()
     return 0

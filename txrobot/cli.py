@@ -112,7 +112,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: The roles of ``txrobot serve`` (txrobot/_serve.py).
-SERVE_ROLES = ("scheduler", "gateway")
+SERVE_ROLES = ("scheduler", "gateway", "evaluation")
 
 
 def _add_serve(commands: argparse._SubParsersAction) -> None:
@@ -142,7 +142,10 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
         "--lease-period", type=_positive_float, default=2.0, help="seconds of the scheduler's leader lease"
     )
     serve.add_argument(
-        "--rpc-timeout", type=_positive_float, default=10.0, help="seconds a gateway waits for a service"
+        "--rpc-timeout",
+        type=_positive_float,
+        default=10.0,
+        help="seconds a gateway (or an evaluation worker) waits for a service",
     )
     serve.add_argument(
         "--no-twin", action="store_true", help="straight-line distances, no twin evaluation (scheduler)"

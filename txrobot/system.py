@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import ipaddress
 import ssl
-import sys
 from dataclasses import dataclass, field
 
 from txrobot.llm.backends import Backend
 from txrobot.services.chat import ChatService
 from txrobot.services.evaluation import EvaluationService, PathLengthDistance
-from txrobot.services.eventlog import EventLog, EventLogConfig, LoggedBus
-from txrobot.services.llm import LLMService, LLMServiceConfig
+from txrobot.services.eventlog import EventLog, EventLogConfig, LoggedBus, StreamEventLog, event_log_for
+from txrobot.services.llm import Evaluator, LLMService, LLMServiceConfig
 from txrobot.services.parameters import DEFAULT_LOCATIONS, ParameterService, default_parameters
 from txrobot.services.resource import Leadership, ResourceConfig, ResourceService
 from txrobot.services.robots import RobotBridge, RobotCredentials
@@ -83,13 +82,10 @@ class ControlPlane:
         self.clock = clock or MonotonicClock()
         self.store = store if store is not None else make_store("memory:")
         inner = bus or InProcessBus(self.clock)
-        self.events: EventLog | None = None
-        """The event log of what this process publishes (the ids are the bus's sequence numbers)."""
-        if _numbers_its_events(inner):
-            self.events = EventLog(self.store, inner, self.config.events)  # type: ignore[arg-type]
-            self.bus: Bus = LoggedBus(inner, self.events)
-        else:
-            self.bus = inner
+        self.events: EventLog | StreamEventLog | None = event_log_for(self.store, inner, self.config.events)
+        """The event log (in-process bus: numbered by this process and kept in the store; NATS: numbered
+        and kept by the server's stream, one history for every process on the bus)."""
+        self.bus: Bus = LoggedBus(inner, self.events) if self.events is not None else inner
         self.catalogue = catalogue or default_catalogue()
         self.parameters = ParameterService(self.bus, default_parameters(), store=self.store)
         self.resources = ResourceService(
@@ -156,9 +152,18 @@ class ControlPlane:
             await self.llm.start()
             await self.chat.start()
 
-    def add_llm(self, backend: Backend, config: LLMServiceConfig | None = None) -> LLMService:
+    def add_llm(
+        self,
+        backend: Backend,
+        config: LLMServiceConfig | None = None,
+        *,
+        evaluator: Evaluator | None = None,
+    ) -> LLMService:
         """Give the plane a language model: the LLM service (evaluating on the twin) and the chat.
 
+        ``evaluator``: what checks a chosen plan on the twin (default: :attr:`evaluation`, in this
+        process; a :class:`~txrobot.services.evaluation.RemoteEvaluator` shares the evaluations among
+        the ``txrobot serve evaluation`` workers on the bus).
         Call it before :meth:`start`, which restores the stored requests and chat sessions (after
         :meth:`start` they come back on the first request or message instead).
         """
@@ -170,7 +175,7 @@ class ControlPlane:
             transactions=self.transactions,
             triggers=self.triggers,
             world=self.world,
-            evaluator=self.evaluation,
+            evaluator=evaluator if evaluator is not None else self.evaluation,
             clock=self.clock,
             config=config,
             store=self.store,
@@ -264,18 +269,6 @@ class ControlPlane:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
-
-
-def _numbers_its_events(bus: Bus) -> bool:
-    """Whether ``bus`` numbers its events itself (``resume_seq``), so the event log can keep them.
-
-    A NATS bus numbers what this process publishes: with one publishing process the ids are durable
-    and unique; several publishing processes would need the store's sequence instead (not done).
-    """
-    if isinstance(bus, InProcessBus):
-        return True
-    nats = sys.modules.get("txrobot.shared.bus.nats")  # not loaded: the bus cannot be a NatsBus
-    return nats is not None and isinstance(bus, nats.NatsBus)
 
 
 def _is_loopback(host: str) -> bool:

@@ -9,8 +9,10 @@ a bus request per evaluation.
 
 Wire form: the request's payload is ``{"transaction": <Transaction JSON> | null,
 "triggers": [<Trigger JSON>, ...]}``; the answer is ``{"verdict": <Verdict JSON>}``
-or ``{"error": ...}`` (:mod:`._errors`): the worker's error is raised again by
-the caller as the same class (a plan the worker refuses raises the same
+or ``{"error": ...}`` in the RPC layer's error form
+(:mod:`txrobot.services.remote.error_wire`): the worker's error, any exception,
+is raised again by the caller as the same class, or its nearest base the caller
+knows (a plan the worker refuses raises the same
 :class:`~txrobot.services.exceptions.InvalidArgument`). No worker answering in
 time is a :class:`~txrobot.shared.bus.RequestTimeout` that says so.
 
@@ -31,13 +33,12 @@ from pydantic import BaseModel, ValidationError
 
 from txrobot.services.checked import Checked
 from txrobot.services.exceptions import InvalidArgument, ServiceError
+from txrobot.services.remote import decode_error, encode_error
 from txrobot.services.transaction import TransactionInput
 from txrobot.services.trigger import TriggerInput
 from txrobot.shared.bus import Bus, BusError, RequestTimeout
 from txrobot.shared.models import Event
 from txrobot.shared.verdict import Verdict
-
-from ._errors import decode_error, encode_error
 
 __all__ = [
     "EVALUATION_GROUP",
@@ -92,11 +93,13 @@ async def serve_evaluations(
     *,
     config: WorkerConfig | None = None,
     started: asyncio.Event | None = None,
+    source: str = EVALUATION_GROUP,
 ) -> None:
     """Answer evaluation requests on ``bus`` until cancelled (or the bus closes).
 
     ``started`` is set once the worker's subscription is in place (on NATS:
-    known to the server, so other processes' requests reach it).
+    known to the server, so other processes' requests reach it); ``source``
+    names the worker in its answers.
     """
     config = config or WorkerConfig()
     slots = asyncio.Semaphore(config.concurrency)
@@ -109,7 +112,7 @@ async def serve_evaluations(
         try:
             async for request in requests:
                 await slots.acquire()
-                task = asyncio.create_task(_answer(bus, service, request))
+                task = asyncio.create_task(_answer(bus, service, request, source))
                 running.add(task)
                 task.add_done_callback(lambda done: (running.discard(done), slots.release()))
         finally:
@@ -117,7 +120,7 @@ async def serve_evaluations(
                 task.cancel()
 
 
-async def _answer(bus: Bus, service: Evaluations, request: Event) -> None:
+async def _answer(bus: Bus, service: Evaluations, request: Event, source: str) -> None:
     if not request.reply_to:  # a plain publish: nobody would hear the verdict
         _log.warning("an evaluation request without a reply topic from %r", request.source)
         return
@@ -130,7 +133,7 @@ async def _answer(bus: Bus, service: Evaluations, request: Event) -> None:
             _log.exception("an evaluation failed")
         answer = {"error": encode_error(exc)}
     try:
-        await bus.reply(request, answer, source=EVALUATION_GROUP)
+        await bus.reply(request, answer, source=source)
     except BusError as exc:  # the bus is closing: the caller times out
         _log.warning("could not answer an evaluation request: %r", exc)
 
@@ -172,7 +175,7 @@ class RemoteEvaluator:
                 timeout=self.timeout,
             ) from exc
         if "error" in answer.payload:
-            raise decode_error(answer.payload["error"])
+            raise decode_error(answer.payload["error"], within=Exception, fallback=RuntimeError)
         try:
             return Verdict.model_validate(answer.payload.get("verdict"))
         except ValidationError as exc:

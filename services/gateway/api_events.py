@@ -61,10 +61,13 @@ async def list_events(
     """
     log = plane_of(request).events
     if log is None:
-        raise InvalidArgument("this gateway keeps no event log (its bus is not in-process)", field="after")
+        raise InvalidArgument(
+            "this gateway keeps no event log (its bus numbers no events: neither in-process nor NATS)",
+            field="after",
+        )
     events = await log.page(after, limit)
     return EventPage(
         events=[LoggedEventView.of(e) for e in events],
-        last_id=log.last_id,
+        last_id=await log.horizon(),
         oldest_id=await log.oldest_id(),
     )

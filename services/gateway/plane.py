@@ -15,7 +15,7 @@ from txrobot.shared.catalogue import Catalogue
 
 if TYPE_CHECKING:
     from txrobot.services.chat import ChatService
-    from txrobot.services.eventlog import EventLog
+    from txrobot.services.eventlog import EventHistory
     from txrobot.services.llm import LLMService
 
 __all__ = ["PlaneView", "RobotPort"]
@@ -38,8 +38,8 @@ class PlaneView(ServedPlane, Protocol):
     def catalogue(self) -> Catalogue: ...
 
     @property
-    def events(self) -> EventLog | None:
-        """The event log of this process's events (None: live events only, no ``after=`` resume)."""
+    def events(self) -> EventHistory | None:
+        """The event log (None: live events only, no ``after=`` resume, no ``GET /events``)."""
         ...
 
     @property

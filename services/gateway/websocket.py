@@ -34,7 +34,7 @@ from typing import Any
 
 from fastapi import WebSocket, WebSocketDisconnect
 
-from txrobot.services.eventlog import EventLog
+from txrobot.services.eventlog import EventHistory
 from txrobot.services.exceptions import ServiceError
 from txrobot.shared.bus import BusError, Overflow, Subscription, SubscriptionClosed, SubscriptionOverflow
 from txrobot.shared.store import EventsExpired, LoggedEvent
@@ -92,7 +92,7 @@ class _Connection:
         self.sub: Subscription = self.app.state.plane.bus.subscribe(
             _IDLE, maxsize=config.ws_queue_size, overflow=Overflow.DISCONNECT, owner=None
         )
-        self.log: EventLog | None = self.app.state.plane.events
+        self.log: EventHistory | None = self.app.state.plane.events
         self._after: int | None = None
         self._through: int | None = None
 
@@ -132,7 +132,9 @@ class _Connection:
             raise ValueError(f"at most {_MAX_TOPICS} topics per connection")
         self.sub.set_patterns(tuple(wanted) or (_IDLE,))
         if self._after is not None and self._through is None and self.log is not None:
-            self._through = self.log.last_id  # before any await: later events reach self.sub
+            # Asked after the subscription went out: everything at or below it is in the log, every
+            # later event reaches self.sub (in one process it is last_id, without suspending).
+            self._through = await self.log.horizon()
         self.topics = wanted
         answer: dict[str, Any] = {"op": "subscribed", "topics": self.topics}
         if self.log is not None:  # every later event has a higher id: where a client can resume from
@@ -164,7 +166,7 @@ class _Connection:
         if self._after is None or self.log is None:
             return 0
         if self._through is None:  # no topics yet: nothing to replay
-            self._through = self.log.last_id
+            self._through = await self.log.horizon()
         through, patterns = self._through, tuple(self.topics)
         try:
             async for logged in self.log.replay(self._after, patterns, through=through):

@@ -2,12 +2,14 @@
 
 :class:`RpcServer` serves an object's async methods on ``rpc.<service>.<method>`` (arguments and
 results as JSON, validated against the service's Protocol in :mod:`.api`); the ``Remote*`` proxies
-call them; a service error crosses as the same class. :class:`PlaneServers` serves a control
+call them; a service error crosses as the same class (:func:`encode_error` and
+:func:`decode_error`, also the evaluation workers' error form). :class:`PlaneServers` serves a control
 plane, :class:`RemotePlane` stands for one in another process (docs/architecture.md, "Services
 across processes").
 """
 
 from .api import SERVICES, ParametersApi, PlaneReadsApi, ResourcesApi, TransactionsApi, TriggersApi
+from .error_wire import decode_error, encode_error
 from .exceptions import BadRemoteCall, RemoteFailure, ServiceUnreachable
 from .plane import PlaneServers, RemotePlane, ServedPlane
 from .proxy import (
@@ -42,4 +44,6 @@ __all__ = [
     "ServiceUnreachable",
     "TransactionsApi",
     "TriggersApi",
+    "decode_error",
+    "encode_error",
 ]

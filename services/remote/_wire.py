@@ -1,15 +1,14 @@
-"""The RPC wire format: topics, typed method specs, and service errors as JSON.
+"""The RPC wire format: topics and typed method specs.
 
 A call is a bus request on ``rpc.<service>.<method>`` whose payload is ``{"args": {name: value}}``
-(every argument by name, as JSON); the answer is ``{"result": value}`` or ``{"error": {...}}``.
-An error carries the qualified names of its class and its bases (most derived first), its message
-and its context, so the caller raises the same class, or the nearest base it knows.
+(every argument by name, as JSON); the answer is ``{"result": value}`` or ``{"error": {...}}``, a
+service error in the form of :mod:`.error_wire` (the caller raises the same class, or the nearest
+base it knows).
 """
 
 from __future__ import annotations
 
 import inspect
-import json
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -17,11 +16,9 @@ from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
-from txrobot.services.exceptions import ServiceError
+from .exceptions import BadRemoteCall
 
-from .exceptions import BadRemoteCall, RemoteFailure
-
-__all__ = ["MethodSpec", "decode_error", "encode_error", "methods_of", "rpc_topic"]
+__all__ = ["MethodSpec", "methods_of", "rpc_topic"]
 
 _PREFIX = "rpc"
 
@@ -101,46 +98,3 @@ def methods_of(api: type[Any]) -> dict[str, MethodSpec]:
             result=TypeAdapter(hints["return"]),
         )
     return specs
-
-
-def encode_error(exc: BaseException) -> dict[str, Any]:
-    """A service error as JSON (its class, bases, message and context); anything else as a failure."""
-    if not isinstance(exc, ServiceError):
-        exc = RemoteFailure(f"the remote service failed: {type(exc).__name__}: {exc}")
-    bases = [_name(cls) for cls in type(exc).__mro__ if issubclass(cls, ServiceError)]
-    context = json.loads(json.dumps(exc.context, default=str))  # context values that are not JSON: text
-    return {"types": bases, "message": exc.message, "context": context}
-
-
-def decode_error(data: Any) -> ServiceError:
-    """The error an answer's ``error`` describes, of the most derived class this process knows."""
-    if not isinstance(data, Mapping):
-        return RemoteFailure(f"a malformed error answer: {str(data)[:200]}")
-    known = _service_errors()
-    names = data.get("types") or []
-    cls = next((known[name] for name in names if name in known), RemoteFailure)
-    message = str(data.get("message", ""))
-    context = data.get("context") if isinstance(data.get("context"), Mapping) else {}
-    error = cls.__new__(cls, message)  # as unpickling does: the context need not fit __init__
-    error.args = (message,)
-    error.message = message
-    error.context = dict(context)
-    for key, value in error.context.items():
-        if not hasattr(type(error), key):  # never shadow a method or property
-            setattr(error, key, value)
-    return error
-
-
-def _name(cls: type) -> str:
-    return f"{cls.__module__}.{cls.__qualname__}"
-
-
-def _service_errors() -> dict[str, type[ServiceError]]:
-    """Every service error class loaded in this process, by its qualified name."""
-    found: dict[str, type[ServiceError]] = {}
-    pending: list[type[ServiceError]] = [ServiceError]
-    while pending:
-        cls = pending.pop()
-        found[_name(cls)] = cls
-        pending.extend(cls.__subclasses__())
-    return found

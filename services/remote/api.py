@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol
 
-from txrobot.shared.models import Resource, RobotPose, Transaction, TransactionState, Trigger
+from txrobot.shared.models import Lease, Resource, RobotPose, Transaction, TransactionState, Trigger
 
 __all__ = ["SERVICES", "ParametersApi", "PlaneReadsApi", "ResourcesApi", "TransactionsApi", "TriggersApi"]
 
@@ -78,6 +78,10 @@ class ResourcesApi(Protocol):
 
     async def robots(self) -> dict[str, list[str]]:
         """Robot id -> its resource ids."""
+        ...
+
+    async def snapshot(self) -> tuple[list[Resource], list[Lease]]:
+        """Every resource and every lease, at one instant (what a twin evaluation copies)."""
         ...
 
 

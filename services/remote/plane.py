@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
+from txrobot.services.eventlog import EventHistory
 from txrobot.shared.bus import Bus
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.models import RobotPose
@@ -76,13 +77,20 @@ class PlaneServers:
 class RemotePlane:
     """A control plane in another process, as the gateway sees one (``PlaneView``).
 
-    Its services are proxies; the event log, the language model, the chat and the robot port are
-    not here (``None``): the websocket forwards the bus's live events, and ``/llm`` and ``/chat``
-    answer 503. ``bus`` stays the caller's to close.
+    Its services are proxies. ``events``: the event log the gateway pages and resumes from (on NATS
+    the shared stream's, a :class:`~txrobot.services.eventlog.StreamEventLog`; ``None``: the websocket
+    forwards live events only and ``GET /events`` is refused). The language model, the chat and the
+    robot port are not here (``None``): ``/llm`` and ``/chat`` answer 503. ``bus`` (and ``events``)
+    stay the caller's to close.
     """
 
     def __init__(
-        self, bus: Bus, *, timeout: float = DEFAULT_TIMEOUT, catalogue: Catalogue | None = None
+        self,
+        bus: Bus,
+        *,
+        timeout: float = DEFAULT_TIMEOUT,
+        catalogue: Catalogue | None = None,
+        events: EventHistory | None = None,
     ) -> None:
         self.bus = bus
         self.catalogue = catalogue or default_catalogue()
@@ -91,7 +99,7 @@ class RemotePlane:
         self.resources = RemoteResources(bus, timeout=timeout)
         self.parameters = RemoteParameters(bus, timeout=timeout)
         self._reads = RemotePlaneReads(bus, timeout=timeout)
-        self.events = None
+        self.events = events
         self.llm = None
         self.chat = None
         self.bridge = None

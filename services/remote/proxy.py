@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
+from txrobot.services.exceptions import ServiceError
 from txrobot.shared.bus import Bus, RequestTimeout
-from txrobot.shared.models import Resource, RobotPose, Transaction, TransactionState, Trigger
+from txrobot.shared.models import Lease, Resource, RobotPose, Transaction, TransactionState, Trigger
 
-from ._wire import decode_error, methods_of, rpc_topic
+from ._wire import methods_of, rpc_topic
 from .api import ParametersApi, PlaneReadsApi, ResourcesApi, TransactionsApi, TriggersApi
+from .error_wire import decode_error
 from .exceptions import RemoteFailure, ServiceUnreachable
 
 __all__ = [
@@ -57,7 +59,7 @@ class RemoteService:
             ) from exc
         answer = reply.payload
         if "error" in answer:
-            raise decode_error(answer["error"])
+            raise decode_error(answer["error"], within=ServiceError, fallback=RemoteFailure)
         if "result" not in answer:
             raise RemoteFailure(f"a malformed answer to {topic}", service=self.service, method=method)
         return spec.load_result(answer["result"])
@@ -121,6 +123,9 @@ class RemoteResources(RemoteService):
 
     async def robots(self) -> dict[str, list[str]]:
         return await self._call("robots")
+
+    async def snapshot(self) -> tuple[list[Resource], list[Lease]]:
+        return await self._call("snapshot")
 
 
 class RemoteParameters(RemoteService):

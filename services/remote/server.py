@@ -11,8 +11,9 @@ from txrobot.services.exceptions import ServiceError
 from txrobot.shared.bus import Bus, BusError, Subscription, SubscriptionClosed
 from txrobot.shared.models import Event
 
-from ._wire import MethodSpec, encode_error, methods_of, rpc_topic
-from .exceptions import BadRemoteCall
+from ._wire import MethodSpec, methods_of, rpc_topic
+from .error_wire import encode_error
+from .exceptions import BadRemoteCall, RemoteFailure
 
 __all__ = ["RpcServer"]
 
@@ -91,7 +92,8 @@ class RpcServer:
             answer = {"error": encode_error(exc)}
         except Exception as exc:  # a bug: logged here, a RemoteFailure for the caller
             log.exception("rpc %s failed", request.type)
-            answer = {"error": encode_error(exc)}
+            failure = RemoteFailure(f"the remote service failed: {type(exc).__name__}: {exc}")
+            answer = {"error": encode_error(failure)}
         with contextlib.suppress(BusError):  # the caller may have gone
             await self._bus.reply(request, answer, source=f"rpc.{self.service}")
 
