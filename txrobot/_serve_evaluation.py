@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Sequence
-from typing import cast
 
 from txrobot.services.evaluation import EvaluationService, PathLengthDistance, serve_evaluations
 from txrobot.services.evaluation.worker import Evaluations, WorkerConfig
@@ -93,7 +92,7 @@ async def evaluation_worker(
     )
     service = EvaluationService(
         world,
-        cast(ResourceService, resources),  # it awaits snapshot() only, which the proxy serves
+        resources,  # it awaits snapshot() only, which the proxy serves
         checker,
         catalogue=catalogue,
     )

@@ -7,7 +7,13 @@ queue group on the bus); :class:`RemoteEvaluator` asks one of them.
 from txrobot.shared.verdict import Failure, FailureCode, TraceEntry, Verdict
 
 from .path_length import UNREACHABLE_CM, PathLengthDistance
-from .service import EvaluationConfig, EvaluationService
+from .service import (
+    EvaluationConfig,
+    EvaluationService,
+    ResourceSnapshots,
+    TransactionChecker,
+    TriggerTemplates,
+)
 from .worker import (
     EVALUATION_GROUP,
     EVALUATION_TOPIC,
@@ -18,6 +24,9 @@ from .worker import (
 )
 
 __all__ = [
+    "ResourceSnapshots",
+    "TransactionChecker",
+    "TriggerTemplates",
     "EVALUATION_GROUP",
     "EVALUATION_TOPIC",
     "UNREACHABLE_CM",

@@ -14,17 +14,17 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from pydantic import ValidationError
 
 from txrobot.services.checked import Checked
 from txrobot.services.exceptions import InvalidArgument, UnknownTaskKind
-from txrobot.services.resource import ResourceService
-from txrobot.services.transaction import TransactionInput, TransactionService
-from txrobot.services.trigger import TriggerInput, TriggerService
+from txrobot.services.transaction import TransactionInput
+from txrobot.services.trigger import TriggerInput
 from txrobot.shared.catalogue import EMERGENCY_STOP, Catalogue
 from txrobot.shared.failures import FailureCode
-from txrobot.shared.models import ResourceState, Transaction, Trigger
+from txrobot.shared.models import Lease, Resource, ResourceState, Transaction, Trigger
 from txrobot.shared.verdict import Failure, Verdict
 from txrobot.shared.world import WorldView
 from txrobot.twin import APARTMENT, Apartment, SimConfig, twin_map
@@ -48,17 +48,35 @@ class EvaluationConfig:
     """The twin's simulation settings: as fast as possible."""
 
 
+class ResourceSnapshots(Protocol):
+    """What the evaluation reads of the resources: the resource service, or its proxy in a worker."""
+
+    async def snapshot(self) -> tuple[list[Resource], list[Lease]]: ...
+
+
+class TransactionChecker(Protocol):
+    """Checks a transaction as registering it would (the transaction service's ``check``)."""
+
+    def check(self, data: TransactionInput, *, template: bool = False) -> Checked[Transaction]: ...
+
+
+class TriggerTemplates(Protocol):
+    """The transaction template of a trigger its service checked (the trigger service's)."""
+
+    def template_of(self, checked: Checked[Trigger]) -> Checked[Transaction]: ...
+
+
 class EvaluationService:
     """Evaluates transactions and triggers on a fresh twin of the current world."""
 
     def __init__(
         self,
         world: WorldView,
-        resources: ResourceService,
-        transactions: TransactionService,
+        resources: ResourceSnapshots,
+        transactions: TransactionChecker,
         *,
         catalogue: Catalogue,
-        triggers: TriggerService | None = None,
+        triggers: TriggerTemplates | None = None,
         apartment: Apartment = APARTMENT,
         config: EvaluationConfig | None = None,
     ) -> None:
