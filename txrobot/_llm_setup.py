@@ -36,7 +36,8 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--llm-model",
         default=env("TXROBOT_LLM_MODEL"),
-        help="model name (openai) or a .gguf file / Hugging Face folder (local; default: the embedded one)",
+        help="model name (openai); local: an embedded model's name (smollm2-135m, the default; "
+        "gemma3-270m with the gemma extra), a .gguf file or a Hugging Face folder",
     )
     parser.add_argument("--adapter", default=env("TXROBOT_ADAPTER"), help="LoRA adapter folder (local)")
     parser.add_argument(
@@ -65,9 +66,12 @@ def backend_of(args: argparse.Namespace) -> Backend | None:
         dialect = getattr(args, "llm_dialect", None) or "auto"
         return make_backend("openai", model=args.llm_model, base_url=args.llm_url, dialect=dialect)
     engine = getattr(args, "llm_engine", None)
-    return make_backend(
-        "local", model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE, engine=engine
-    )
+    try:
+        return make_backend(
+            "local", model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE, engine=engine
+        )
+    except ValueError as exc:  # an unknown model name, a missing optional model package, a bad adapter
+        raise SystemExit(f"txrobot up: {exc}") from exc
 
 
 async def warm_up(service: LLMService) -> None:

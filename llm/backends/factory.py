@@ -39,7 +39,8 @@ def make_backend(
 ) -> Backend:
     """A new backend named ``name`` (a local model loads on first use, so this is quick).
 
-    ``local``: a GGUF file or Hugging Face folder (default: the embedded SmolLM2-135M), a LoRA
+    ``local``: a GGUF file, a Hugging Face folder or an embedded model's name (default: the embedded
+    SmolLM2-135M; ``"gemma3-270m"`` with the optional ``gemma`` extra), a LoRA
     ``adapter`` folder (``"default"``: the embedded model's committed one; ``None``: none), the
     ``engine`` (``"llamacpp"`` or ``"transformers"``; None: :func:`default_engine`), and further
     :class:`~txrobot.llm.backends.LocalModelConfig` fields as keywords (``guide``, ``max_batch``,
@@ -110,7 +111,10 @@ def _log_fallback() -> None:
 def local_config(
     *, model: str | Path | None = None, adapter: str | Path | None = DEFAULT_ADAPTER_CHOICE, **options: Any
 ) -> LocalModelConfig:
-    """The local backend's settings, with the same meaning of ``model`` and ``adapter`` as above."""
+    """The local backend's settings, with the same meaning of ``model`` and ``adapter`` as above;
+    ``model`` may also name an embedded model (``smollm2-135m``, the default, or ``gemma3-270m``:
+    :data:`~._named_models.NAMED_MODELS`), and an adapter trained on another named model is refused."""
+    from ._named_models import check_adapter_fits
     from .local_config import LocalModelConfig, model_location
 
     engine = options.pop("engine", None) or default_engine()
@@ -121,4 +125,6 @@ def local_config(
         options["adapter"] = Path(adapter) if adapter else None
     if model:
         options.update(model_location(model))
-    return LocalModelConfig(**options)
+    config = LocalModelConfig(**options)
+    check_adapter_fits(config.gguf_file, config.adapter)
+    return config

@@ -96,8 +96,13 @@ def _default_model_dir() -> Path:
 
 
 def model_location(model: Path | str) -> dict[str, Path | str | None]:
-    """``model_dir`` / ``gguf_file`` for a path: a ``.gguf`` file names its folder and file,
-    anything else is a Hugging Face format folder."""
+    """``model_dir`` / ``gguf_file`` for a named embedded model (``_named_models.py``) or a path:
+    a ``.gguf`` file names its folder and file, anything else is a Hugging Face format folder."""
+    from ._named_models import named_location  # it imports this module
+
+    named = named_location(model)
+    if named is not None:
+        return named
     path = Path(model)
     if path.suffix == ".gguf":
         return {"model_dir": path.parent, "gguf_file": path.name}
