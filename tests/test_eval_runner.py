@@ -299,6 +299,8 @@ def test_a_malformed_result_file_is_named(tmp_path):
         pytest.param(["--adapter", "runs/lora-1"], None, "runs/lora-1", id="chosen"),
         pytest.param([], "none", None, id="env-none"),
         pytest.param(["--model", "models/other.gguf"], None, None, id="other-model"),
+        # regression: the embedded model by name lost its adapter (txrobot up kept it)
+        pytest.param(["--model", "smollm2-135m"], None, "embedded", id="embedded-by-name"),
         pytest.param(
             ["--backend", "openai", "--model", "m", "--base-url", "http://127.0.0.1:9/v1"],
             None,

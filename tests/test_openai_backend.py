@@ -349,6 +349,40 @@ async def test_txrobot_up_options_choose_the_dialect(monkeypatch, argv, env, dia
         await backend.aclose()
 
 
+@pytest.mark.parametrize(
+    ("argv", "env", "parallel"),
+    [
+        pytest.param([], None, 1, id="default"),
+        pytest.param(["--llm-parallel", "4"], None, 4, id="flag"),
+        pytest.param([], "8", 8, id="environment"),
+    ],
+)
+async def test_txrobot_up_options_set_the_requests_in_flight(monkeypatch, argv, env, parallel):
+    if env is None:
+        monkeypatch.delenv("TXROBOT_LLM_PARALLEL", raising=False)
+    else:
+        monkeypatch.setenv("TXROBOT_LLM_PARALLEL", env)
+    parser = argparse.ArgumentParser()
+    add_llm_arguments(parser)
+    args = parser.parse_args(
+        ["--llm", "openai", "--llm-url", "http://127.0.0.1:9/v1", "--llm-model", "m", *argv]
+    )
+    backend = backend_of(args)
+    try:
+        assert isinstance(backend, OpenAICompatibleBackend) and backend.parallel == parallel
+    finally:
+        await backend.aclose()
+
+
+@pytest.mark.parametrize("value", [pytest.param("0", id="zero"), pytest.param("many", id="word")])
+def test_a_bad_llm_parallel_is_refused(value, capsys):
+    parser = argparse.ArgumentParser()
+    add_llm_arguments(parser)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--llm-parallel", value])
+    assert "--llm-parallel" in capsys.readouterr().err
+
+
 async def test_get_llm_says_when_the_server_takes_no_schema(server, plane, tmp_path):
     url, _ = server
     backend = make_backend("openai", base_url=url, model="no-schema", timeout=5)

@@ -275,7 +275,7 @@ def _adapter(args: argparse.Namespace) -> str | None:
 
     if args.adapter is not None:
         return None if args.adapter.strip().lower() in ("", "none") else args.adapter
-    if args.backend != "local" or args.model:
+    if args.backend != "local" or (args.model and not _names_the_embedded_model(args.model)):
         return None
     chosen = default_adapter()
     if chosen is None:
@@ -284,6 +284,13 @@ def _adapter(args: argparse.Namespace) -> str | None:
     with contextlib.suppress(ValueError):
         return str(chosen.resolve().relative_to(Path.cwd().resolve()))
     return str(chosen)
+
+
+def _names_the_embedded_model(model: str) -> bool:
+    # --model smollm2-135m is the embedded model by name: it gets its adapter, as txrobot up gives it
+    from txrobot.llm.backends import DEFAULT_MODEL_NAME
+
+    return model.strip().lower() == DEFAULT_MODEL_NAME
 
 
 async def _run_and_close(config, backend, progress: bool):

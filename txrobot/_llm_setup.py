@@ -52,6 +52,24 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         default=env("TXROBOT_LLM_DIALECT") or "auto",
         help="how the OpenAI-compatible server takes a JSON schema (auto: detect on the first request)",
     )
+    parser.add_argument(
+        "--llm-parallel",
+        type=_parallel,
+        default=env("TXROBOT_LLM_PARALLEL") or "1",
+        help="OpenAI-compatible server: requests in flight at once (default 1; raise it for a server "
+        "that batches, such as vLLM)",
+    )
+
+
+def _parallel(text: str) -> int:
+    """``--llm-parallel``: a whole number within 1..64 (what the OpenAI-compatible backend accepts)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= value <= 64:
+        raise argparse.ArgumentTypeError(f"must be within 1..64, got {value}")
+    return value
 
 
 def backend_of(args: argparse.Namespace) -> Backend | None:
@@ -64,7 +82,10 @@ def backend_of(args: argparse.Namespace) -> Backend | None:
         raise SystemExit("txrobot up: --llm openai needs --llm-url and --llm-model")
     if args.llm == "openai":
         dialect = getattr(args, "llm_dialect", None) or "auto"
-        return make_backend("openai", model=args.llm_model, base_url=args.llm_url, dialect=dialect)
+        parallel = _parallel(str(getattr(args, "llm_parallel", None) or 1))
+        return make_backend(
+            "openai", model=args.llm_model, base_url=args.llm_url, dialect=dialect, parallel=parallel
+        )
     engine = getattr(args, "llm_engine", None)
     try:
         return make_backend(

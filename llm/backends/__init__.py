@@ -12,6 +12,7 @@ from txrobot.shared._lazy import lazy_exports
 if TYPE_CHECKING:
     from ._default_adapter import DEFAULT_ADAPTER, default_adapter
     from ._guides import GUIDES
+    from ._named_models import DEFAULT_MODEL_NAME
     from ._readiness import Readiness, WarmUp, readiness_of, warm_backend
     from ._results import Generation, RunStats
     from .base import Backend, GenerationRequest, Message
@@ -25,6 +26,7 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_ADAPTER",
     "DEFAULT_ADAPTER_CHOICE",
+    "DEFAULT_MODEL_NAME",
     "EMBEDDED_GGUF",
     "EMBEDDED_MODEL_DIR",
     "ENGINES",
@@ -54,6 +56,7 @@ lazy_exports(
     {
         "._default_adapter": ("DEFAULT_ADAPTER", "default_adapter"),
         "._guides": ("GUIDES",),
+        "._named_models": ("DEFAULT_MODEL_NAME",),
         "._readiness": ("Readiness", "WarmUp", "readiness_of", "warm_backend"),
         ".base": ("Backend", "GenerationRequest", "Message"),
         "._results": ("Generation", "RunStats"),

@@ -47,7 +47,8 @@ def make_backend(
     ...). An unknown engine is a ValueError. ``openai``: ``base_url`` and ``model`` (the model's
     name) are required; ``api_key`` defaults to ``$OPENAI_API_KEY``; keywords ``dialect`` (how a
     schema is sent: ``"auto"``, the default, detects it; an unknown one is a ValueError) and
-    ``timeout`` (seconds per request, default 60).
+    ``timeout`` (seconds per request from when it is sent, default 300) and ``parallel`` (requests
+    in flight at once, default 1: a llama.cpp server answers one at a time).
     """
     if name == "openai":
         return _openai(model, base_url, api_key, local)
@@ -59,7 +60,8 @@ def make_backend(
 def _openai(model: str | Path | None, base_url: str | None, api_key: str | None, extra: dict) -> Backend:
     if not base_url or not model:
         raise ValueError("the openai backend needs a base URL and a model name")
-    options = {key: extra.pop(key) for key in ("dialect", "timeout") if extra.get(key) is not None}
+    named = ("dialect", "timeout", "parallel")
+    options = {key: extra.pop(key) for key in named if extra.get(key) is not None}
     if extra:
         raise ValueError(f"the openai backend takes no {', '.join(sorted(extra))}")
     from .openai_compatible import OpenAICompatibleBackend

@@ -68,6 +68,8 @@ class OpenAICompatibleBackend(Backend):
         self._refusals: dict[str, str] = {}
         self._detecting = asyncio.Lock()
         self._honours_n: bool | None = None
+        self.parallel = parallel
+        """Requests in flight at once."""
         self._slots = asyncio.Semaphore(parallel)  # requests in flight; the timeout starts on sending
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self._client = httpx.AsyncClient(
