@@ -151,3 +151,39 @@ def _no_training(config):
 def test_bad_settings_are_refused(tmp_path, options, message):
     with pytest.raises(ValueError, match=message):
         IntegrateSettings(out=tmp_path, **options)
+
+
+class TunedModel(FakeServerModel):
+    """With the adapter: right without examples, wrong with them; untuned: right on basic requests
+    with two examples or more."""
+
+    def __init__(self, config) -> None:
+        super().__init__()
+        self.tuned = bool(config.adapter)
+
+    async def complete_many(self, requests: Sequence[GenerationRequest], *, max_tokens=512, schema=None):
+        answers = []
+        for request in requests:
+            item = BY_PROMPT[request.messages[-1].content]
+            shots = request.messages[0].content.count("Request: ")
+            # examples help the untuned model, on basic requests only
+            basic = item.category == "Basic Evaluation"
+            right = not shots if self.tuned else shots >= 2 and basic
+            answers.append(item.label.model_dump_json() if right and schema is not None else STOP)
+        return answers
+
+
+async def test_examples_that_do_not_help_the_adapter_are_dropped_for_the_later_steps(tmp_path):
+    """Regression: the examples chosen on the untuned model went on with the adapter, though they
+    lowered its score (on the embedded model 0.544 -> 0.439 over 19 items)."""
+    adapter = tmp_path / "my-adapter"
+    adapter.mkdir()
+    local = IntegrateSettings(out=tmp_path / "run", backend="local", quick=True, adapter=adapter)
+    state = await run_integration(local, make_backend=TunedModel, train=_no_training, say=lambda _: None)
+    fewshot, lora = state["steps"]["fewshot"]["summary"], state["steps"]["lora"]["summary"]
+    assert fewshot["helps"] and fewshot["best"]
+    assert lora["examples_kept"] is False
+    assert lora["with_examples"]["total"] < lora["without_examples"]["total"] == lora["total"]
+    assert state["steps"]["temperature"]["summary"]["chosen"]["fewshot"] == []
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "the examples are dropped from here on" in report

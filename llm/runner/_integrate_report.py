@@ -132,10 +132,22 @@ def _fewshot(document: Document, out: Path, outcome: dict[str, Any]) -> None:
     )
 
 
+def _examples_with_the_adapter(document: Document, summary: dict[str, Any]) -> None:
+    with_examples, without = summary.get("with_examples"), summary.get("without_examples")
+    if not with_examples or not without:
+        return
+    verdict = "kept" if summary.get("examples_kept", True) else "dropped from here on"
+    document.text(
+        f"The few-shot examples (chosen on the untuned model) with the adapter: total "
+        f"{_f(with_examples['total'])}, without them {_f(without['total'])}; the examples are {verdict}."
+    )
+
+
 def _lora_row(lora: dict[str, Any]) -> str:
+    examples = " + examples" if lora.get("examples_kept", True) else ""
     if lora.get("rank") is None:
-        return f"LoRA (adapter {Path(lora['adapter']).name}) + examples"
-    return f"LoRA (rank {lora['rank']}) + examples"
+        return f"LoRA (adapter {Path(lora['adapter']).name}){examples}"
+    return f"LoRA (rank {lora['rank']}){examples}"
 
 
 def _lora(document: Document, outcome: dict[str, Any]) -> None:
@@ -144,6 +156,7 @@ def _lora(document: Document, outcome: dict[str, Any]) -> None:
         document.text(outcome.get("message") or "not run")
         return
     summary = outcome["summary"]
+    _examples_with_the_adapter(document, summary)
     if "analysis" not in outcome:  # --adapter: an adapter trained before, no rank study here
         document.text(
             f"No rank study in this run: the adapter given with --adapter ({summary['adapter']}) was "

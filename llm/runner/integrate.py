@@ -224,10 +224,13 @@ class _Context:
         baseline = self.results.get("baseline", {}).get("summary", {})
         fewshot = self.results.get("fewshot", {}).get("summary", {})
         lora = self.results.get("lora", {}).get("summary", {})
+        adapter = lora.get("adapter") if lora.get("helps") else None
+        # examples chosen for the untuned model are kept with the adapter only if they still help it
+        keeps = fewshot.get("helps") and (adapter is None or lora.get("examples_kept", True))
         return {
             "prompt": baseline.get("best_prompt", "default"),
-            "fewshot": tuple(fewshot["best"]) if fewshot.get("helps") else (),
-            "adapter": lora.get("adapter") if lora.get("helps") else None,
+            "fewshot": tuple(fewshot["best"]) if keeps else (),
+            "adapter": adapter,
         }
 
 
@@ -300,48 +303,46 @@ async def _lora(context: _Context) -> dict[str, Any]:
     write_figures(record, folder, f"Scores of {study.runs} fine-tuning runs per rank")
     key, best = max(record["runs"].items(), key=lambda kv: kv[1]["score"])
     adapter = folder / "adapters" / key
-    final = await context.evaluate(
-        settings.run_config(
-            folder / "finetuned.json",
-            prompt=chosen["prompt"],
-            adapter=str(adapter),
-            fewshot=chosen["fewshot"],
-        )
-    )
-    figures = _figures_of(final)
-    before = context.results.get("fewshot", {}).get("summary", {}).get("total")
-    summary = {
-        "adapter": str(adapter),
-        "rank": best["rank"],
-        "means": analysis["means"],
-        "helps": before is None or figures["total"] > before,
-        **figures,
-    }
+    summary = await _adapter_summary(context, adapter)
+    summary.update(rank=best["rank"], means=analysis["means"])
     return {"status": "done", "summary": summary, "analysis": analysis}
 
 
 async def _given_adapter(context: _Context, adapter: Path) -> dict[str, Any]:
     """The ``lora`` step with an adapter trained before: evaluated with what was chosen, no study."""
-    chosen = context.chosen()
-    final = await context.evaluate(
-        context.settings.run_config(
-            context.settings.out / "lora" / "finetuned.json",
-            prompt=chosen["prompt"],
-            adapter=str(adapter),
-            fewshot=chosen["fewshot"],
-        )
-    )
-    figures = _figures_of(final)
-    before = context.results.get("fewshot", {}).get("summary", {}).get("total")
-    summary = {
-        "adapter": str(adapter),
-        "rank": None,
-        "means": {},
-        "helps": before is None or figures["total"] > before,
-        **figures,
-    }
+    summary = await _adapter_summary(context, adapter)
+    summary.update(rank=None, means={})
     message = f"lora: the given adapter {adapter.name} evaluated (no rank study: --adapter)"
     return {"status": "done", "summary": summary, "message": message}
+
+
+async def _adapter_summary(context: _Context, adapter: Path) -> dict[str, Any]:
+    """The adapter with the chosen prompt and examples and, where examples were chosen, without them.
+
+    The few-shot search ran on the untuned model; its examples may not help the tuned one (on the
+    embedded model they cost 0.10), so the better of the two is what the later steps use.
+    """
+    chosen, folder = context.chosen(), context.settings.out / "lora"
+
+    async def figures(name: str, fewshot: tuple[str, ...]) -> dict[str, Any]:
+        config = context.settings.run_config(
+            folder / name, prompt=chosen["prompt"], adapter=str(adapter), fewshot=fewshot
+        )
+        return _figures_of(await context.evaluate(config))
+
+    with_examples = await figures("finetuned.json", chosen["fewshot"])
+    without = await figures("finetuned-zero-shot.json", ()) if chosen["fewshot"] else None
+    kept = without is None or with_examples["total"] >= without["total"]
+    best = with_examples if kept else without
+    before = context.results.get("fewshot", {}).get("summary", {}).get("total")
+    return {
+        "adapter": str(adapter),
+        "helps": before is None or best["total"] > before,
+        "examples_kept": kept,
+        "with_examples": with_examples if chosen["fewshot"] else None,
+        "without_examples": without,
+        **best,
+    }
 
 
 def _run_sync(coroutine: Any) -> Any:
