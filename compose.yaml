@@ -20,12 +20,12 @@
 # The profile `distributed` (docs/deployment.md, "The distributed profile") runs the
 # same system as `txrobot serve` processes on a NATS bus instead: nats, a scheduler
 # service with two replicas (leader and standby) behind one robot address
-# (robot-port), two gateways and two simulated Loomos (node-1, node-2). The default
-# services have no profile, so Compose would start them as well: name the profile's
-# services, and run one deployment at a time (they share the database, the state
-# volume and the host ports):
+# (robot-port), two gateways, two twin-evaluation workers (evaluation) and two
+# simulated Loomos (node-1, node-2). The default services have no profile, so
+# Compose would start them as well: name the profile's services, and run one
+# deployment at a time (they share the database, the state volume and the host ports):
 #
-#   docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 node-1 node-2
+#   docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 evaluation node-1 node-2
 #   docker compose --profile distributed down
 
 x-txrobot-image: &txrobot-image
@@ -254,6 +254,26 @@ services:
       gateway-1:
         condition: service_healthy
     healthcheck: *gateway-healthcheck
+    restart: unless-stopped
+
+  evaluation:
+    # Twin-evaluation workers in the queue group `evaluation`: each request on
+    # `evaluation.evaluate` goes to one of the replicas, against the leading
+    # scheduler's world (poses from the bus, resources and locations over rpc.*).
+    # They need the bus only: no database, no state, no robot secrets.
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "serve", "evaluation"]
+    deploy:
+      replicas: 2
+    environment:
+      TXROBOT_BUS_URL: nats://nats:4222
+    depends_on:
+      nats:
+        condition: service_healthy
+    healthcheck:
+      # No HTTP here: the image's /health check would fail.
+      disable: true
     restart: unless-stopped
 
   node-1:

@@ -35,7 +35,15 @@ TXROBOT_SERVICES = {"txrobot", "loomo-1", "loomo-2"}
 SERVICES = {*TXROBOT_SERVICES, "postgres"}
 #: The profile ``distributed`` (``txrobot serve`` on NATS): what it adds to the default services.
 DISTRIBUTED = "distributed"
-DISTRIBUTED_TXROBOT_SERVICES = {"robot-port", "scheduler", "gateway-1", "gateway-2", "node-1", "node-2"}
+DISTRIBUTED_TXROBOT_SERVICES = {
+    "robot-port",
+    "scheduler",
+    "gateway-1",
+    "gateway-2",
+    "evaluation",
+    "node-1",
+    "node-2",
+}
 DISTRIBUTED_SERVICES = {*DISTRIBUTED_TXROBOT_SERVICES, "nats"}
 BUS_URL = "nats://nats:4222"
 STATE_VOLUME = "txrobot-state"
@@ -293,7 +301,9 @@ DISTRIBUTED_NODES = {
     "node-2": {"loomo": "loomo-2", "gateway": "gateway-2"},
 }
 #: The profile's start command, as compose.yaml's header and docs/deployment.md give it.
-START = "docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 node-1 node-2"
+START = (
+    "docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 evaluation node-1 node-2"
+)
 
 
 def test_the_distributed_profile_adds_its_services_and_changes_no_default_one(config, distributed):
@@ -437,6 +447,24 @@ def test_the_second_gateway_starts_after_the_first_so_they_share_a_generated_tok
     assert distributed["services"]["gateway-2"]["depends_on"] == {
         "gateway-1": {"condition": "service_healthy"}
     }
+
+
+def test_the_evaluation_workers_are_two_replicas_that_need_only_the_bus(distributed, monkeypatch):
+    evaluation = distributed["services"]["evaluation"]
+    args = _parse_txrobot(evaluation, monkeypatch)
+    assert (args.command, args.roles) == ("serve", ["evaluation"])
+    assert evaluation["deploy"]["replicas"] == 2  # one queue group: each request goes to one of them
+    # what txrobot/_serve_evaluation.py reads: the bus (the scheduler's world comes over it)
+    assert evaluation["environment"] == {"TXROBOT_BUS_URL": BUS_URL}
+    from txrobot._serve import urls
+
+    assert urls(["evaluation"], evaluation["environment"]) == (BUS_URL, None)
+    assert evaluation["depends_on"] == {"nats": {"condition": "service_healthy"}}
+    # no HTTP: the image's /health check would fail
+    assert evaluation["healthcheck"] in ({"disable": True}, {"test": ["NONE"]})
+    assert not {"ports", "volumes", "secrets", "network_mode"} & set(evaluation)
+    assert evaluation["restart"] == "unless-stopped"
+    assert evaluation["image"] == distributed["services"]["scheduler"]["image"]  # the one image
 
 
 def test_the_distributed_token_and_ports_come_from_the_operators_environment():
@@ -738,7 +766,7 @@ def topology(tmp_path_factory) -> Topology:
                 return tx if tx["state"] not in ("queued", "running") else None
 
             transaction = _until(ended, 10, f"transaction {tx_id} to end")
-            poses = {r["id"]: r["pose"] for r in client.get("/robots").json()}
+            poses = _settled_poses(client, "loomo-2", (750.0, 250.0))
 
         # Like `docker compose down`: the nodes first (they depend on the gateway), then the gateway.
         exit_codes = {name: node.terminate() for name, node in nodes.items()}
@@ -752,6 +780,21 @@ def topology(tmp_path_factory) -> Topology:
 def test_both_robot_nodes_register_with_the_gateway(topology):
     assert topology.health["status"] == "ok"
     assert topology.health["robots"] == 2
+
+
+def _settled_poses(client: httpx.Client, robot: str, goal: tuple[float, float]) -> dict[str, dict]:
+    """The robots' poses once ``robot`` reports ``goal`` (or as they are after 5 s).
+
+    Regression: the poses were read right after the transaction ended, and under load the node's
+    last pose event could arrive later (the test saw the robot still on its way).
+    """
+    deadline = time.monotonic() + 5
+    while True:
+        poses = {r["id"]: r["pose"] for r in client.get("/robots").json()}
+        pose = poses.get(robot) or {}
+        if (pose.get("x_cm"), pose.get("y_cm")) == goal or time.monotonic() > deadline:
+            return poses
+        time.sleep(0.05)
 
 
 def test_a_transaction_runs_on_the_nearest_robot_node(topology):

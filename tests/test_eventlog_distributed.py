@@ -279,3 +279,24 @@ def test_both_logs_offer_what_the_gateway_reads():
         for name in ("last_id", "horizon", "durable", "page", "replay", "oldest_id", "start", "stop"):
             assert hasattr(cls, name), (cls.__name__, name)
     assert reads(EventLog(make_store("memory:"), InProcessBus()))
+
+
+async def test_a_logged_publish_waiting_for_a_subscription_is_not_overtaken(nats_server):
+    """Regression: a logged publish waiting for a subscription change to settle was overtaken by one
+    started after it (its id came out lower), so one process's events were logged out of order."""
+    process = await _process(nats_server, f"t{uuid.uuid4().hex[:12]}")
+    try:
+        subscription = process.nats.subscribe("x.*")  # a subscription change still in flight
+        settling = next(iter(process.nats._pending))
+        later: list[asyncio.Task] = []
+        loop = asyncio.get_running_loop()
+        # something woken as the change settles (a tick) publishes after the first caller
+        settling.add_done_callback(
+            lambda _: later.append(loop.create_task(process.nats.publish_logged("x.second")))
+        )
+        first = await loop.create_task(process.nats.publish_logged("x.first"))
+        second = await later[0]
+        assert first.seq < second.seq
+        subscription.close()
+    finally:
+        await process.close()

@@ -6,7 +6,11 @@ submitted through one gateway is read through the other, its events reach a webs
 and the robot runs it; both gateways page one event history (the bus's JetStream stream) and a
 websocket resumes on either. Two ``txrobot serve evaluation`` workers share twin evaluations of the
 scheduler's world. Then fail-over: two schedulers, the leader SIGKILLed, the standby leads and a
-transaction queued before the kill still runs. Every process is killed at the end of its test.
+transaction queued before the kill still runs; and under load: two gateways, two schedulers, two
+evaluation workers and two Loomos, the leader SIGKILLed while transactions posted through both gateways
+run and queue: every acknowledged one ends, and the event log never shows an exclusive resource leased
+twice at once; figure 3.6's triggers, registered with the dead leader, fire on the new one. Every
+process is killed at the end of its test.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import httpx
 import pytest
 from websockets.sync.client import connect as ws_connect
 
+from txrobot.examples import figure_3_6_triggers
 from txrobot.services.evaluation import EVALUATION_TOPIC, RemoteEvaluator
 from txrobot.services.exceptions import InvalidArgument
 from txrobot.shared.bus import make_bus
@@ -161,11 +166,25 @@ def _gateway(start: Callable[..., Process], env: dict[str, str], name: str) -> t
 
 
 def _node(start: Callable[..., Process], env: dict[str, str], robot_port: int, time_scale: str) -> Process:
-    node = start(
-        "node",
+    node = _loomo(start, env, robot_port, time_scale)
+    node.expect(r"loomo-1 registered")
+    return node
+
+
+def _loomo(
+    start: Callable[..., Process],
+    env: dict[str, str],
+    robot_port: int,
+    time_scale: str,
+    robot: str = "loomo-1",
+    secret: str = SECRET,
+) -> Process:
+    """A ``txrobot node`` (a FakeLoomo over Thrift), started: it prints ``ROBOT registered`` once in."""
+    return start(
+        "node" if robot == "loomo-1" else f"node-{robot}",
         "node",
         "--robot",
-        "loomo-1",
+        robot,
         "--gateway",
         f"127.0.0.1:{robot_port}",
         "--time-scale",
@@ -175,11 +194,9 @@ def _node(start: Callable[..., Process], env: dict[str, str], robot_port: int, t
         "--connect-timeout",
         "30",
         "--secret",
-        SECRET,
+        secret,
         env=env,
     )
-    node.expect(r"loomo-1 registered")
-    return node
 
 
 def _until(check: Callable[[], Any], timeout: float, what: str) -> Any:
@@ -448,3 +465,286 @@ def test_two_evaluation_processes_share_the_evaluations_on_the_schedulers_world(
     assert len({worker for worker, _ in answers}) == 2
     for process in (late, early):
         assert process.terminate() == 0, process.lines[-20:]
+
+
+# --- fail-over under load -----------------------------------------------------------------------
+
+SECRET_2 = "loomo-2-serve-test-secret-0123456789"
+#: The load's talks, one voice each (0.35 s a word, times the nodes' time scale of 0.5).
+LOAD_TEXTS = ("one two", "one two three", "one two three four five")
+#: Transactions posted before the leader is killed, and those the new leader must acknowledge.
+BEFORE_KILL = 16
+AFTER_TAKEOVER = 16
+
+
+def _with_two_loomos(env: dict[str, str], tmp_path: Path) -> dict[str, str]:
+    secrets = tmp_path / "two-robot-secrets.json"
+    secrets.write_text(json.dumps({"loomo-1": SECRET, "loomo-2": SECRET_2}))
+    return {**env, "TXROBOT_ROBOT_SECRETS": str(secrets)}
+
+
+def _online_robots(client: httpx.Client) -> set[str]:
+    response = client.get("/robots")
+    return {r["id"] for r in response.json() if r["online"]} if response.status_code == 200 else set()
+
+
+def _history(client: httpx.Client) -> list[dict[str, Any]]:
+    """The whole event log, paged from 0."""
+    events: list[dict[str, Any]] = []
+    while True:
+        after = events[-1]["id"] if events else 0
+        response = client.get("/events", params={"after": after, "limit": 1000})
+        assert response.status_code == 200, response.text
+        if not (page := response.json()["events"]):
+            return events
+        events += page
+
+
+def _generation(lease: dict[str, Any]) -> int:
+    """The leader generation a lease was granted in: a term's epochs start at ``generation << 32``."""
+    return lease["epoch"] >> 32
+
+
+def _exclusive_leases(events: list[dict[str, Any]]) -> tuple[list[str], dict[str, set[int]]]:
+    """Leases of an exclusive resource held twice at once, per the log; and each holder's generations.
+
+    A lease lasts from its ``resource.leased`` to its holder's ``resource.freed``. A dead leader frees
+    nothing: its leases end when a later generation grants (the nodes' fences refuse the older
+    epochs from then on), and no lease of an earlier generation may be granted after that.
+    """
+    exclusive = {
+        e["payload"]["resource"]["id"]
+        for e in events
+        if e["type"] == "resource.registered" and e["payload"]["resource"]["sharing"] == "exclusive"
+    }
+    held: dict[str, dict[str, int]] = {}  # resource -> holder -> generation
+    generations: dict[str, set[int]] = {}
+    newest, twice = 0, []
+    for event in events:
+        if event["type"] == "resource.freed":
+            held.get(event["payload"]["resource_id"], {}).pop(event["payload"]["holder"], None)
+            continue
+        if event["type"] != "resource.leased" or event["payload"]["lease"]["resource_id"] not in exclusive:
+            continue
+        lease = event["payload"]["lease"]
+        resource, holder, generation = lease["resource_id"], lease["holder"], _generation(lease)
+        if generation < newest:
+            twice.append(
+                f"event {event['id']}: {holder} leased {resource} in generation {generation} < {newest}"
+            )
+        newest = max(newest, generation)
+        holders = {h: g for h, g in held.get(resource, {}).items() if g >= generation}
+        if others := set(holders) - {holder}:
+            twice.append(f"event {event['id']}: {holder} leased {resource} while {sorted(others)} held it")
+        held[resource] = {**holders, holder: generation}
+        generations.setdefault(holder, set()).add(generation)
+    return twice, generations
+
+
+def _states(tx_id: str, events: list[dict[str, Any]]) -> list[str]:
+    return [state for _, _, state in _of(tx_id, events)]
+
+
+async def _evaluations_pass(bus_url: str, count: int) -> set[str]:
+    """``count`` twin evaluations of a talk at once on the workers, each passed; the workers' names."""
+    bus = await make_bus(bus_url)
+    try:
+        payload = {"transaction": _talk("evaluated", "twin"), "triggers": []}
+        answers = await asyncio.gather(
+            *(bus.request(EVALUATION_TOPIC, payload, timeout=60) for _ in range(count))
+        )
+    finally:
+        await bus.close()
+    for answer in answers:
+        verdict = answer.payload["verdict"]
+        assert verdict["passed"] and verdict["assignment"]["tx.0"] in ("loomo-1", "loomo-2"), verdict
+    return {answer.source for answer in answers}
+
+
+@pytest.mark.timeout(300)
+def test_the_standby_takes_over_under_load_and_no_acknowledged_transaction_is_lost(processes, env, tmp_path):
+    """Two gateways, two schedulers, two evaluation workers, two Loomos; transactions posted through both
+    gateways alternately, more than the two voices take at once; the leader SIGKILLed mid-load.
+
+    Afterwards, on either gateway: every acknowledged (201) transaction is found and ended, finished
+    or (running at the kill) aborted "gateway restarted"; the event log shows no exclusive resource
+    leased twice at once and leases of both leaders; both workers evaluate; figure 3.6 holds."""
+    env = _with_two_loomos(env, tmp_path)
+    robot_port = _free_port()
+    first = _scheduler(processes, env, "scheduler-1", robot_port)
+    gateways = [
+        processes(name, "serve", "gateway", "--port", "0", "--rpc-timeout", "5", env=env)
+        for name in ("gw-a", "gw-b")
+    ]
+    workers = [processes(name, "serve", "evaluation", env=env) for name in ("eval-1", "eval-2")]
+    first.expect(r"robot nodes connect over Thrift")
+    second = _scheduler(processes, env, "scheduler-2", robot_port)
+    nodes = [
+        _loomo(processes, env, robot_port, "0.5", robot, secret)
+        for robot, secret in (("loomo-1", SECRET), ("loomo-2", SECRET_2))
+    ]
+    url_a, url_b = (gateway.expect(r"gateway API at (http://127\.0\.0\.1:\d+)")[1] for gateway in gateways)
+    second.expect(r"standing by for the lease")
+    for node, robot in zip(nodes, ("loomo-1", "loomo-2"), strict=True):
+        node.expect(rf"{robot} registered")
+    for worker in workers:
+        worker.expect(r"evaluation worker \S+ serving")
+    with (
+        httpx.Client(base_url=url_a, headers=AUTH, timeout=15) as a,
+        httpx.Client(base_url=url_b, headers=AUTH, timeout=15) as b,
+    ):
+        _until(lambda: _online_robots(b) == {"loomo-1", "loomo-2"}, 30, "both Loomos online")
+        for trigger in figure_3_6_triggers():  # kept in the store: the next leader restores them
+            response = a.post("/triggers", json=trigger)
+            assert response.status_code == 201, response.text
+        acked: dict[str, int] = {}  # transaction id -> the post's number
+        refused = 0
+
+        def post(number: int) -> bool:
+            nonlocal refused
+            response = (a, b)[number % 2].post(
+                "/transactions", json=_talk(LOAD_TEXTS[number % len(LOAD_TEXTS)], f"load-{number}")
+            )
+            # 503 while no scheduler leads (nobody serves rpc.*, or the leader died mid-call)
+            assert response.status_code in (201, 503), response.text
+            if response.status_code == 503:
+                refused += 1
+                return False
+            tx_id = response.json()["id"]
+            assert tx_id not in acked  # the new leader goes on numbering from the store
+            acked[tx_id] = number
+            return True
+
+        for number in range(BEFORE_KILL):
+            post(number)
+            time.sleep(0.05)
+        before = {tx_id: a.get(f"/transactions/{tx_id}").json()["state"] for tx_id in acked}
+        assert {"running", "queued"} <= set(before.values()), before  # mid-load: some wait behind others
+        first.proc.send_signal(signal.SIGKILL)
+        first.proc.wait(timeout=10)
+
+        number, taken_over = BEFORE_KILL, 0
+        deadline = time.monotonic() + 60
+        while taken_over < AFTER_TAKEOVER and time.monotonic() < deadline:
+            taken_over += post(number)
+            number += 1
+            time.sleep(0.1)
+        assert taken_over == AFTER_TAKEOVER, (
+            f"the new leader acknowledged {taken_over} in 60 s ({refused} refused)"
+        )
+        second.expect(r"leads \(term \d+\)", 5)
+
+        def ended() -> dict[str, dict[str, Any]] | None:
+            found = {tx_id: (a, b)[n % 2].get(f"/transactions/{tx_id}") for tx_id, n in acked.items()}
+            assert all(r.status_code == 200 for r in found.values()), {k: r.text for k, r in found.items()}
+            txs = {tx_id: response.json() for tx_id, response in found.items()}
+            return txs if all(tx["state"] in ("finished", "aborted") for tx in txs.values()) else None
+
+        txs = _until(ended, 90, "every acknowledged transaction ended")
+        for tx_id in acked:  # and the other gateway reads the same
+            assert (a, b)[(acked[tx_id] + 1) % 2].get(f"/transactions/{tx_id}").json() == txs[tx_id]
+        names = asyncio.run(_evaluations_pass(env["TXROBOT_BUS_URL"], 8))
+        _figure_3_6_after_the_fail_over(b)
+        history = _history(a)
+        ids = [e["id"] for e in history]
+        assert ids == list(range(1, len(ids) + 1))  # the stream's ids are dense: nothing missed
+        assert [e["id"] for e in _history(b)][: len(ids)] == ids
+
+    twice, generations = _exclusive_leases(history)
+    assert twice == []
+    # none displaced (the check would read a displacement's order, leased then freed, as held twice)
+    assert not any(e["type"] == "lease.displaced" for e in history)
+    granted = sorted({g for gs in generations.values() for g in gs})
+    old, new = granted[0], granted[-1]
+    assert old < new  # both leaders granted leases
+    aborted = {tx_id for tx_id, tx in txs.items() if tx["state"] == "aborted"}
+    for tx_id in aborted:  # running at the kill: leased by the dead leader, aborted by the new one
+        assert txs[tx_id]["reason"] == "gateway restarted", txs[tx_id]
+    at_the_kill = {
+        n for tx_id, n in acked.items() if n < BEFORE_KILL and new not in generations.get(tx_id, ())
+    }
+    assert all(acked[tx_id] in at_the_kill for tx_id in aborted) and len(aborted) <= 2  # two voices
+    assert all(tx["state"] == "finished" for tx_id, tx in txs.items() if tx_id not in aborted)
+    # The log has every acknowledged transaction (its "queued" is stored before the POST answers) and
+    # its transitions, except the last a dying leader made: TransactionService._publish submits the
+    # document before it publishes, and the store's writer may commit it before the stream stored the
+    # event, so a transaction running at the kill may lack "running" or its end there. Compared as
+    # sets: NatsBus.publish_logged can log one publisher's events out of call order (a publish that
+    # waits for a subscription change in flight is overtaken by a later one).
+    unlogged = {
+        tx_id
+        for tx_id, tx in txs.items()
+        if not {"queued", "running", tx["state"]} <= set(_states(tx_id, history))
+    }
+    assert all("queued" in _states(tx_id, history) for tx_id in txs)
+    assert len(unlogged) <= 2 and {acked[tx_id] for tx_id in unlogged} <= at_the_kill, [
+        (txs[tx_id], _of(tx_id, history)) for tx_id in unlogged
+    ]
+    assert len(names) == 2, names  # both workers served after the fail-over
+    for process in (*workers, *gateways, second):
+        assert process.terminate() == 0, process.lines[-20:]
+
+
+def _figure_3_6_after_the_fail_over(client: httpx.Client) -> None:
+    """The triggers registered with the dead leader fire on the new one: a greeting, then a fall
+    (drive there, ask, nobody answers: aborted) and the call for help it leads to."""
+
+    def ended(label: str) -> dict[str, Any] | None:
+        response = client.get("/transactions")
+        assert response.status_code == 200, response.text
+        found = [tx for tx in response.json() if tx["label"] == label]
+        return found[0] if found and found[0]["state"] not in ("queued", "running") else None
+
+    for event, label in (("PersonDetected", "greet"), ("PersonFall", "help")):  # one after the other
+        payload = {"person": "visitor"} if event == "PersonDetected" else {"x_cm": 700.0, "y_cm": 300.0}
+        response = client.post("/events", json={"type": event, "payload": payload})
+        assert response.status_code == 202, response.text
+        done = _until(lambda label=label: ended(label), 60, f"the {label} transaction ended")
+        assert done["state"] == "finished", done
+    fall = ended("fall")
+    assert fall is not None and fall["state"] == "aborted" and "LoomoWaitForUserResponse" in fall["reason"]
+
+
+def _leased(seq: int, resource: str, holder: str, generation: int) -> dict[str, Any]:
+    lease = {"resource_id": resource, "holder": holder, "epoch": (generation << 32) + seq, "priority": 5}
+    return {"id": seq, "type": "resource.leased", "payload": {"lease": lease}}
+
+
+def _freed(seq: int, resource: str, holder: str) -> dict[str, Any]:
+    return {"id": seq, "type": "resource.freed", "payload": {"resource_id": resource, "holder": holder}}
+
+
+_VOICE = {
+    "id": 0,
+    "type": "resource.registered",
+    "payload": {"resource": {"id": "v", "sharing": "exclusive"}},
+}
+_SENSORS = {"id": 0, "type": "resource.registered", "payload": {"resource": {"id": "s", "sharing": "shared"}}}
+
+
+@pytest.mark.parametrize(
+    ("events", "twice"),
+    [
+        pytest.param(
+            [_leased(1, "v", "tx-1", 1), _freed(2, "v", "tx-1"), _leased(3, "v", "tx-2", 1)], 0, id="in-turn"
+        ),
+        pytest.param([_leased(1, "v", "tx-1", 1), _leased(2, "v", "tx-2", 1)], 1, id="held-twice"),
+        pytest.param(
+            [_leased(1, "v", "tx-1", 1), _leased(2, "v", "tx-2", 2)], 0, id="fenced-by-a-new-leader"
+        ),
+        pytest.param(
+            [
+                _leased(1, "v", "tx-1", 1),
+                _leased(2, "v", "tx-2", 2),
+                _freed(3, "v", "tx-2"),
+                _leased(4, "v", "tx-3", 1),
+            ],
+            1,
+            id="granted-by-a-deposed-leader",
+        ),
+        pytest.param([_leased(1, "s", "tx-1", 1), _leased(2, "s", "tx-2", 1)], 0, id="shared"),
+    ],
+)
+def test_the_lease_check_finds_a_resource_leased_twice_at_once(events, twice):
+    found, _ = _exclusive_leases([_VOICE, _SENSORS, *events])
+    assert len(found) == twice, found

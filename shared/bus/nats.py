@@ -194,6 +194,9 @@ class NatsBus(Bus):
         self._grouped: dict[Subscription, dict[str, _Interest]] = {}
         self._subjects_of: dict[Subscription, tuple[str, ...]] = {}
         self._pending: set[asyncio.Task[Any]] = set()
+        # logged publishes leave in call order: one that waits for a subscription change must not be
+        # overtaken by a later one (the log's ids are the order the server stored them in)
+        self._log_order = asyncio.Lock()
         self._durables: dict[Subscription, asyncio.Task[None]] = {}
         self._subject_cache: dict[str, str] = {}
         self._closed = False
@@ -511,14 +514,21 @@ class NatsBus(Bus):
             raise TypeError(f"payload must be a mapping, got {type(payload).__name__}")
         if validate_topic(topic).split(".")[0] == _REPLY:
             raise InvalidTopic("reply topics are not logged", topic=topic)
-        if self._pending:
-            await asyncio.wait(list(self._pending))
-        event = self._event(topic, payload, source, reply_to)
-        data = _encode(event)
-        try:
-            ack = await self._nc.jetstream().publish(
-                self._log_head + topic, data, timeout=timeout, stream=self.log_stream
+        async with self._log_order:  # FIFO: callers are served in the order they called
+            if self._pending:
+                await asyncio.wait(list(self._pending))
+            event = self._event(topic, payload, source, reply_to)
+            sending = asyncio.ensure_future(
+                self._nc.jetstream().publish(
+                    self._log_head + topic, _encode(event), timeout=timeout, stream=self.log_stream
+                )
             )
+            # nats-py writes the message to the connection's buffer before the publish first waits
+            # (its request inbox exists once ensure_log_stream has talked to JetStream), so one turn
+            # of the loop puts it on the wire ahead of the next caller's
+            await asyncio.sleep(0)
+        try:
+            ack = await sending
         except nats.errors.TimeoutError as exc:
             raise RequestTimeout(
                 f"the event log ({self.log_stream}) did not acknowledge {topic!r} within {timeout} s: "
