@@ -162,3 +162,12 @@ def test_eval_fewshot_and_eval_run_with_the_best_set(tmp_path, monkeypatch, caps
     assert "fewshot: file has" in capsys.readouterr().err
     assert cli.main(["eval", "run", "--limit", "2", "--fewshot", "bogus", "--out", str(result)]) == 2
     assert "unknown few-shot set" in capsys.readouterr().err
+
+
+def test_the_packaged_set_of_the_embedded_integration_resolves_by_name():
+    """``smollm2-untuned``: the best set of `txrobot integrate` on the untuned embedded model
+    (docs/results/integrate-smollm2); usable by name, not the default (it lowers the adapter's score)."""
+    from txrobot.llm.fewshot import examples_for, named_sets, resolve_fewshot
+
+    assert named_sets()["smollm2-untuned"] == ("tbp-3", "tbp-0", "ld-0", "iie-1")
+    assert len(examples_for(resolve_fewshot("smollm2-untuned"))) == 4
