@@ -63,6 +63,8 @@ def test_a_few_steps_lower_the_loss_and_the_adapter_changes_the_output(tmp_path:
     saved = json.loads((config.output / "adapter_config.json").read_text())
     assert saved["base_model_name_or_path"] == EMBEDDED_GGUF  # not this machine's absolute path
     assert result.steps == 5 and json.loads((config.output / LOG_FILE).read_text())["steps"] == 5
+    expected = "cuda" if torch.cuda.is_available() else "cpu"  # the default device is auto
+    assert json.loads((config.output / LOG_FILE).read_text())["device"] == expected
 
     base, tokenizer = load_model(LocalModelConfig(guide=None, threads=2, adapter=None))
     tuned, _ = load_model(LocalModelConfig(guide=None, threads=2, adapter=config.output))
@@ -89,3 +91,30 @@ def test_bad_settings_are_refused(tmp_path: Path):
         TrainConfig(output=tmp_path, eval_fraction=1.0)
     with pytest.raises(ValueError, match="init_adapter must be a LoRA adapter folder"):
         TrainConfig(output=tmp_path, init_adapter=tmp_path / "missing")
+
+
+@pytest.mark.parametrize(
+    ("choice", "gpu", "expected"),
+    [
+        pytest.param("auto", False, "cpu", id="auto-without-gpu"),
+        pytest.param("auto", True, "cuda", id="auto-with-gpu"),
+        pytest.param("cpu", True, "cpu", id="cpu-even-with-gpu"),
+        pytest.param("cuda", True, "cuda", id="cuda"),
+    ],
+)
+def test_the_training_device_follows_the_choice_and_the_gpu(monkeypatch, choice, gpu, expected):
+    from txrobot.llm.training.trainer import training_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: gpu)
+    assert training_device(choice).type == expected
+
+
+def test_cuda_without_a_gpu_is_refused(monkeypatch, tmp_path: Path):
+    from txrobot.llm.training.exceptions import TrainingError
+    from txrobot.llm.training.trainer import training_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(TrainingError, match="torch sees no CUDA GPU"):
+        training_device("cuda")
+    with pytest.raises(ValueError, match="device must be one of auto, cpu, cuda"):
+        TrainConfig(output=tmp_path, device="tpu")

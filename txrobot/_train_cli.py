@@ -76,6 +76,10 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
         "--init-adapter", default=None, help="continue training this adapter folder instead of a new LoRA"
     )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.add_argument(
+        "--device", choices=("auto", "cpu", "cuda"), default="auto",
+        help="where to train (auto: a CUDA GPU when torch sees one, else the CPU)",
+    )  # fmt: skip
 
 
 def run_train_command(args: argparse.Namespace) -> int:
@@ -126,7 +130,8 @@ def _config(args: argparse.Namespace, output: Path) -> Any:
         max_steps=args.max_steps, max_samples=args.max_samples, batch_size=args.batch_size,
         learning_rate=args.lr, eval_fraction=args.eval_fraction, eval_points=args.eval_points,
         refresh_prefix_every=args.refresh_prefix_every, prefix_reuse=not args.no_prefix_reuse,
-        seed=args.seed, threads=args.threads, extra={"command": shlex.join(["txrobot", *sys.argv[1:]])},
+        seed=args.seed, threads=args.threads, device=getattr(args, "device", "auto"),
+        extra={"command": shlex.join(["txrobot", *sys.argv[1:]])},
         init_adapter=Path(args.init_adapter) if args.init_adapter else None,
         **options,
     )  # fmt: skip

@@ -17,6 +17,10 @@ __all__ = ["ALL_PROJECTIONS", "TrainConfig"]
 ALL_PROJECTIONS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
+#: Where ``TrainConfig.device`` may place the training.
+DEVICES = ("auto", "cpu", "cuda")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One fine-tuning run: which model and data, the LoRA shape and the optimiser."""
@@ -67,6 +71,9 @@ class TrainConfig:
     ``targets``), e.g. a further epoch with another seed's order; None: a fresh LoRA."""
     threads: int | None = None
     """torch CPU threads; None keeps torch's default."""
+    device: str = "auto"
+    """Where to train: ``auto`` (a CUDA GPU when torch sees one, else the CPU), ``cpu`` or ``cuda``
+    (refused when torch sees no GPU)."""
     log_every: int = 1
     """Print the training loss every n steps (0: quiet)."""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -87,6 +94,7 @@ class TrainConfig:
             (0.0 < self.eval_fraction < 1.0, "eval_fraction", "within (0, 1)"),
             (self.eval_points >= 2, "eval_points", "at least 2"),
             (self.refresh_prefix_every >= 1, "refresh_prefix_every", "at least 1"),
+            (self.device in DEVICES, "device", f"one of {', '.join(DEVICES)}"),
             (
                 self.init_adapter is None or (Path(self.init_adapter) / "adapter_config.json").is_file(),
                 "init_adapter",

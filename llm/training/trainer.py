@@ -59,10 +59,13 @@ class TrainResult:
     """Peak resident memory of the process."""
     train_examples: int = 0
     """Training examples used."""
+    device: str = "cpu"
+    """Where it trained (``cpu`` or ``cuda``)."""
 
     def to_json(self) -> dict[str, Any]:
         """The result as JSON data."""
         return {
+            "device": self.device,
             "steps": self.steps,
             "train_loss": self.train_loss,
             "eval_loss": self.eval_loss,
@@ -75,13 +78,27 @@ class TrainResult:
 def train(config: TrainConfig) -> TrainResult:
     """Fine-tune a LoRA adapter as ``config`` says and save it to ``config.output``."""
     train_set, eval_set = _split(config)
+    device = training_device(config.device)
     model, tokenizer = _peft_model(config)
+    model = model.to(device)
     train_ids = encode_samples(tokenizer, train_set, prompt=config.prompt, system=config.system)
     eval_ids = encode_samples(tokenizer, eval_set, prompt=config.prompt, system=config.system)
-    result = TrainResult(Path(config.output), train_examples=len(train_ids))
+    result = TrainResult(Path(config.output), train_examples=len(train_ids), device=device.type)
     _loop(model, config, train_ids, eval_ids, result)
     _save(model, config, result)
     return result
+
+
+def training_device(choice: str) -> torch.device:
+    """The device ``TrainConfig.device`` names: ``auto`` takes a CUDA GPU when torch sees one."""
+    available = torch.cuda.is_available()
+    if choice == "cuda" and not available:
+        raise TrainingError("device cuda: torch sees no CUDA GPU (use auto or cpu)", device=choice)
+    return torch.device("cuda" if choice != "cpu" and available else "cpu")
+
+
+def _device_of(model: Any) -> torch.device:
+    return next(model.parameters()).device
 
 
 def _split(config: TrainConfig) -> tuple[list[Any], list[Any]]:
@@ -195,7 +212,7 @@ def _prefix_cache(model: Any, prefix: Sequence[int]) -> Any:
     cache = DynamicCache()
     with torch.no_grad():
         model(
-            input_ids=torch.tensor([list(prefix)]),
+            input_ids=torch.tensor([list(prefix)], device=_device_of(model)),
             use_cache=True,
             **{_cache_kwarg(model.get_base_model()): cache},
         )
@@ -213,11 +230,12 @@ def _loss(model: Any, rows: Sequence[Encoded], prefix: Any, *, train: bool) -> t
             cache.batch_repeat_interleave(len(rows))
         options[_cache_kwarg(model.get_base_model())] = cache
     model.train(train)
+    device = _device_of(model)
     output = model(
-        input_ids=batch.input_ids,
-        attention_mask=batch.attention_mask,
-        position_ids=batch.position_ids,
-        labels=batch.labels,
+        input_ids=batch.input_ids.to(device),
+        attention_mask=batch.attention_mask.to(device),
+        position_ids=batch.position_ids.to(device),
+        labels=batch.labels.to(device),
         use_cache=prefix is not None,
         **options,
     )
