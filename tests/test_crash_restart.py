@@ -302,14 +302,15 @@ def _check_events(ledger: Ledger, logged: list[dict[str, Any]]) -> None:
 
 
 async def check_after_restart(
-    ledger: Ledger, http: httpx.AsyncClient, node: FencedNode, registered: list[Any]
+    ledger: Ledger, http: httpx.AsyncClient, node: FencedNode, registered: list[Any], acked: set[str]
 ) -> None:
+    """``acked``: the results the earlier lives acknowledged (this life's may not be applied yet)."""
     # The registration reply carries epochs above every earlier gateway life's (a lease of this life
     # may reach the node before the reply: its commands are served while it registers).
     for resource in registered:
         assert resource.epoch >= node.floor.get(resource.id, 0), (resource.id, resource.epoch, node.floor)
     listed = (await http.get("/transactions", params={"limit": 10_000})).raise_for_status().json()
-    _check_transactions(ledger, listed, node.acked_results)
+    _check_transactions(ledger, listed, acked)
     _check_triggers(ledger, (await http.get("/triggers")).raise_for_status().json())
     value = (await http.get(f"/parameters/{PARAMETER}")).raise_for_status().json()["value"]
     assert value in {ledger.parameter, *ledger.parameter_in_flight}, (value, ledger.parameter)
@@ -435,9 +436,13 @@ async def one_life(
 ) -> Server:
     """Start, check everything against the ledger, run the load; returns the server to kill."""
     server = await start(env, log)
+    # Regression: the node is served its commands while it registers, so a restored queued
+    # transaction can run (and its result be acknowledged) before the check; only the earlier
+    # lives' acknowledged results must be applied by then.
+    acked = set(node.acked_results)
     registered = await node.register(server.robot_port)
     async with httpx.AsyncClient(base_url=server.url, timeout=10, headers=AUTH) as http:
-        await check_after_restart(ledger, http, node, registered)
+        await check_after_restart(ledger, http, node, registered, acked)
         await watcher.connect(server.url)
         await watcher.caught_up(max(ledger.events, default=0))
         watcher.check(ledger)
