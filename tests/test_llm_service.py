@@ -50,7 +50,8 @@ async def test_chosen_plan_passes_the_twin_and_runs(plane, add_loomo):
     assert record.state is RequestState.EXECUTED
     tx = await plane.transactions.get(execution.transaction)
     assert tx.label == record.id and tx.attributes == {"distance": ""}
-    ended = await plane.transactions.wait(execution.transaction, timeout=10)
+    # a simulated drive: 10 s ran out on two busy cores
+    ended = await plane.transactions.wait(execution.transaction, timeout=30)
     assert ended.state is TransactionState.FINISHED
 
 
