@@ -440,13 +440,20 @@ async def one_life(
     # transaction can run (and its result be acknowledged) before the check; only the earlier
     # lives' acknowledged results must be applied by then.
     acked = set(node.acked_results)
-    registered = await node.register(server.robot_port)
-    async with httpx.AsyncClient(base_url=server.url, timeout=10, headers=AUTH) as http:
-        await check_after_restart(ledger, http, node, registered, acked)
-        await watcher.connect(server.url)
-        await watcher.caught_up(max(ledger.events, default=0))
-        watcher.check(ledger)
-        await run_on_node(ledger, http, node)
+    try:
+        registered = await node.register(server.robot_port)
+        async with httpx.AsyncClient(base_url=server.url, timeout=10, headers=AUTH) as http:
+            await check_after_restart(ledger, http, node, registered, acked)
+            await watcher.connect(server.url)
+            await watcher.caught_up(max(ledger.events, default=0))
+            watcher.check(ledger)
+            await run_on_node(ledger, http, node)
+    except BaseException:
+        # regression: a failed check left this life's server running after the test (the caller
+        # only knows the previous life's)
+        server.process.kill()
+        server.process.wait()
+        raise
     return server
 
 
