@@ -19,13 +19,13 @@
 #
 # The profile `distributed` (docs/deployment.md, "The distributed profile") runs the
 # same system as `txrobot serve` processes on a NATS bus instead: nats, a scheduler
-# service with two replicas (leader and standby) behind one robot address
-# (robot-port), two gateways, two twin-evaluation workers (evaluation) and two
-# simulated Loomos (node-1, node-2). The default services have no profile, so
+# service with two replicas (leader and standby), two gateways (each with the API and a
+# Thrift robot port), two twin-evaluation workers (evaluation), two language model workers
+# (llm) and two simulated Loomos (node-1, node-2). The default services have no profile, so
 # Compose would start them as well: name the profile's services, and run one
 # deployment at a time (they share the database, the state volume and the host ports):
 #
-#   docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 evaluation node-1 node-2
+#   docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 evaluation llm node-1 node-2
 #   docker compose --profile distributed down
 
 x-txrobot-image: &txrobot-image
@@ -155,46 +155,18 @@ services:
     # Not published: the services reach it on the compose network.
     restart: unless-stopped
 
-  robot-port:
-    # The one robot address: both scheduler replicas run in this container's network
-    # namespace, only the leader listens on 9090, so robot-port:9090 (and the published port)
-    # follows the leader. It runs nothing but sleep, so it outlives every scheduler.
-    <<: *txrobot-image
-    profiles: [distributed]
-    command: ["sleep", "infinity"]
-    init: true  # sleep as PID 1 would ignore SIGTERM
-    ports:
-      # Thrift RobotGateway of the leading scheduler; the same host port as the default profile's.
-      - "${TXROBOT_ROBOT_PUBLISH:-9090}:9090"
-    healthcheck:
-      # Healthy while a scheduler leads: its robot port accepts connections (Thrift, no HTTP).
-      test:
-        - CMD
-        - python
-        - -c
-        - "import socket; socket.create_connection(('127.0.0.1', 9090), timeout=4).close()"
-      interval: 5s
-      timeout: 5s
-      retries: 3
-      # The leader opens the port once nats and postgres are healthy and the state is restored.
-      start_period: 60s
-    restart: unless-stopped
-
   scheduler:
     # Leader and standby (the leader lease is a PostgreSQL advisory lock); a deposed leader
-    # exits with status 3 and comes back as the standby.
+    # exits with status 3 and comes back as the standby. The robots connect to the gateways,
+    # which stay up across a fail-over; the LLM and chat services generate on the llm workers.
     <<: *txrobot-image
     profiles: [distributed]
-    command: ["txrobot", "serve", "scheduler", "--robot-host", "0.0.0.0"]
+    command: ["txrobot", "serve", "scheduler"]
     deploy:
       replicas: 2
-    network_mode: service:robot-port
     environment:
       TXROBOT_BUS_URL: nats://nats:4222
       TXROBOT_DATABASE_URL: postgresql://txrobot:${TXROBOT_DB_PASSWORD:-txrobot}@postgres:5432/txrobot
-      TXROBOT_ROBOT_SECRETS: /run/secrets/robot-secrets
-    secrets:
-      - robot-secrets
     volumes:
       - txrobot-state:/var/lib/txrobot
     depends_on:
@@ -202,31 +174,37 @@ services:
         condition: service_healthy
       postgres:
         condition: service_healthy
-      robot-port:
-        condition: service_started
     healthcheck:
-      # No HTTP here, and a standby has no port at all: robot-port's check is the leader's.
+      # No HTTP here: the image's /health check would fail (the gateways' checks ask the leader).
       disable: true
     restart: unless-stopped
 
   gateway-1:
+    # REST, the websocket and the Thrift robot port over the leading scheduler's services. Task
+    # results robots report are kept in the database until the scheduler has them.
     <<: *txrobot-image
     profiles: [distributed]
-    command: ["txrobot", "serve", "gateway", "--host", "0.0.0.0"]
+    command: ["txrobot", "serve", "gateway", "--host", "0.0.0.0", "--robot-host", "0.0.0.0"]
     environment: &gateway-environment
       TXROBOT_BUS_URL: nats://nats:4222
+      TXROBOT_DATABASE_URL: postgresql://txrobot:${TXROBOT_DB_PASSWORD:-txrobot}@postgres:5432/txrobot
       # Empty: gateway-1 generates a token once into the state volume, gateway-2 reads it.
       TXROBOT_TOKEN: ${TXROBOT_TOKEN:-}
+      TXROBOT_ROBOT_SECRETS: /run/secrets/robot-secrets
+    secrets:
+      - robot-secrets
     ports:
       # REST API and websocket; the same host port as the default profile's gateway.
       - "${TXROBOT_API_PUBLISH:-8765}:8765"
+      # Thrift RobotGateway; the same host port as the default profile's.
+      - "${TXROBOT_ROBOT_PUBLISH:-9090}:9090"
     volumes:
       - txrobot-state:/var/lib/txrobot
     depends_on:
       nats:
         condition: service_healthy
-      robot-port:
-        condition: service_started
+      postgres:
+        condition: service_healthy
     healthcheck: &gateway-healthcheck
       # Healthy while it answers /health, which asks the leading scheduler over the bus.
       test:
@@ -243,10 +221,13 @@ services:
   gateway-2:
     <<: *txrobot-image
     profiles: [distributed]
-    command: ["txrobot", "serve", "gateway", "--host", "0.0.0.0"]
+    command: ["txrobot", "serve", "gateway", "--host", "0.0.0.0", "--robot-host", "0.0.0.0"]
     environment: *gateway-environment
+    secrets:
+      - robot-secrets
     ports:
       - "${TXROBOT_API_PUBLISH_2:-8766}:8765"
+      - "${TXROBOT_ROBOT_PUBLISH_2:-9091}:9090"
     volumes:
       - txrobot-state:/var/lib/txrobot
     depends_on:
@@ -276,21 +257,38 @@ services:
       disable: true
     restart: unless-stopped
 
+  llm:
+    # Language model workers in the queue group `llm`: the leading scheduler's LLM and chat
+    # services generate on them (rpc.generation.*), each call on one replica. The embedded
+    # model (llama.cpp) from the image; the bus only: no database, state or secrets.
+    <<: *txrobot-image
+    profiles: [distributed]
+    command: ["txrobot", "serve", "llm"]
+    deploy:
+      replicas: 2
+    environment:
+      TXROBOT_BUS_URL: nats://nats:4222
+    depends_on:
+      nats:
+        condition: service_healthy
+    healthcheck:
+      # No HTTP here: the image's /health check would fail.
+      disable: true
+    restart: unless-stopped
+
   node-1:
-    # The simulated Loomo loomo-1, registered at the leader's robot port.
+    # The simulated Loomo loomo-1: registered at gateway-1's robot port, gateway-2's when that fails.
     <<: *txrobot-image
     profiles: [distributed]
     command: ["txrobot", "node", "--x", "250", "--y", "250"]
     environment:
       <<: *node-environment
-      TXROBOT_GATEWAY: robot-port:9090
+      TXROBOT_GATEWAY: gateway-1:9090,gateway-2:9090
       TXROBOT_ADVERTISE: node-1
       TXROBOT_API: http://gateway-1:8765
     secrets:
       - robot-secrets
     depends_on:
-      robot-port:
-        condition: service_healthy
       gateway-1:
         condition: service_healthy
     healthcheck: *node-healthcheck
@@ -303,14 +301,12 @@ services:
     environment:
       <<: *node-environment
       TXROBOT_ROBOT: loomo-2
-      TXROBOT_GATEWAY: robot-port:9090
+      TXROBOT_GATEWAY: gateway-2:9090,gateway-1:9090
       TXROBOT_ADVERTISE: node-2
       TXROBOT_API: http://gateway-2:8765
     secrets:
       - robot-secrets
     depends_on:
-      robot-port:
-        condition: service_healthy
       gateway-2:
         condition: service_healthy
     healthcheck: *node-healthcheck

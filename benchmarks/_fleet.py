@@ -25,6 +25,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from _gateway import HOST, Beats, ServerProcess
 from _stats import nanmedian, percentile, quiet_gc
@@ -132,11 +133,23 @@ class StepResult:
         )
 
 
+class _Port(Protocol):
+    """Where the robots register: a server's Thrift robot port."""
+
+    @property
+    def thrift_port(self) -> int: ...
+
+
 class Fleet:
     """Simulated robots of one server: registered over Thrift, one raw connection each."""
 
-    def __init__(self, server: ServerProcess, register_concurrency: int = 32) -> None:
+    def __init__(
+        self, server: ServerProcess | _Port, register_concurrency: int = 32, *, first: int = 0
+    ) -> None:
+        """``first``: the number of the first robot's name (fleets of one control plane must not share
+        names: a robot registering with a second gateway moves there)."""
         self.server = server
+        self.first = first
         self.register_concurrency = register_concurrency
         self.robots: list[Robot] = []
         self._nodes: list[ThriftServer] = []
@@ -146,7 +159,7 @@ class Fleet:
         if count <= len(self.robots):
             return 0.0
         started = time.perf_counter()
-        names = [robot_name(i) for i in range(len(self.robots), count)]
+        names = [robot_name(self.first + i) for i in range(len(self.robots), count)]
         gate = asyncio.Semaphore(self.register_concurrency)
 
         async def register(name: str) -> Robot:

@@ -47,6 +47,13 @@ class IdlModel(BaseModel):
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
+    def assign_trusted(self, **values: Any) -> None:
+        """Set fields to values the caller made itself, of the fields' types (a service's own state on
+        a hot path: a lease's epoch, a transaction's state), without ``validate_assignment``'s check
+        (about 5 µs a field, a quarter of a transaction's start once it is planned)."""
+        self.__dict__.update(values)
+        self.__pydantic_fields_set__.update(values)
+
 
 def derive_enum(thrift_enum: type) -> type[enum.Enum]:
     """The Python Enum of a Thrift enum (cached)."""

@@ -55,6 +55,8 @@ SYSTEM_EVENT_TYPES = (
     "lease.displaced",
     "robot.registered",
     "robot.unregistered",
+    "robot.connected",
+    "scheduler.leading",
     "robot.pose",
     "transaction.queued",
     "transaction.running",
@@ -90,6 +92,7 @@ SYSTEM_TOPIC_PREFIXES = (
     "robot.",
     "lease.",
     "llm.",
+    "scheduler.",
     "_reply.",
 )
 

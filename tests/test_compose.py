@@ -36,11 +36,11 @@ SERVICES = {*TXROBOT_SERVICES, "postgres"}
 #: The profile ``distributed`` (``txrobot serve`` on NATS): what it adds to the default services.
 DISTRIBUTED = "distributed"
 DISTRIBUTED_TXROBOT_SERVICES = {
-    "robot-port",
     "scheduler",
     "gateway-1",
     "gateway-2",
     "evaluation",
+    "llm",
     "node-1",
     "node-2",
 }
@@ -295,14 +295,16 @@ def test_robot_nodes_start_at_different_positions(config):
 
 # --- the profile `distributed`: txrobot serve on NATS ---------------------------------------------
 
-#: What compose.yaml gives the profile's robot nodes: the default profile's Loomos, at the leader's port.
+#: What compose.yaml gives the profile's robot nodes: the default profile's Loomos, each at one
+#: gateway's robot port and the other's when that fails.
 DISTRIBUTED_NODES = {
-    "node-1": {"loomo": "loomo-1", "gateway": "gateway-1"},
-    "node-2": {"loomo": "loomo-2", "gateway": "gateway-2"},
+    "node-1": {"loomo": "loomo-1", "gateway": "gateway-1", "fallback": "gateway-2"},
+    "node-2": {"loomo": "loomo-2", "gateway": "gateway-2", "fallback": "gateway-1"},
 }
 #: The profile's start command, as compose.yaml's header and docs/deployment.md give it.
 START = (
-    "docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 evaluation node-1 node-2"
+    "docker compose --profile distributed up -d nats scheduler gateway-1 gateway-2 evaluation llm "
+    "node-1 node-2"
 )
 
 
@@ -320,7 +322,7 @@ def test_the_distributed_profile_adds_its_services_and_changes_no_default_one(co
 
 def test_the_documented_start_command_brings_up_the_profile_without_the_default_gateway(distributed):
     """Default services are always enabled, so the start names the profile's; their dependencies
-    add postgres and robot-port, never the default profile's gateway or Loomos."""
+    add postgres, never the default profile's gateway or Loomos."""
     for where in (ROOT / "compose.yaml", ROOT / "docs" / "deployment.md"):
         assert START in where.read_text(), where
     named = set(START.split("up -d ", 1)[1].split())
@@ -368,81 +370,66 @@ def test_nats_server_accepts_the_compose_flags_and_answers_the_health_check(dist
         process.stderr.close()
 
 
-def test_the_schedulers_are_two_replicas_sharing_the_robot_address(distributed, monkeypatch):
+def test_the_schedulers_are_two_replicas_that_need_the_bus_and_the_database(distributed, monkeypatch):
     scheduler = distributed["services"]["scheduler"]
     args = _parse_txrobot(scheduler, monkeypatch)
-    assert (args.command, args.roles, args.robot_host, args.robot_port) == (
-        "serve",
-        ["scheduler"],
-        "0.0.0.0",
-        9090,
-    )
+    assert (args.command, args.roles, args.llm) == ("serve", ["scheduler"], "local")  # generates on llm
     assert scheduler["deploy"]["replicas"] == 2  # leader and standby
-    # one network namespace: only the leader listens on 9090, so robot-port:9090 follows it
-    assert scheduler["network_mode"] == "service:robot-port"
-    assert "ports" not in scheduler
+    assert not {"ports", "network_mode", "secrets"} & set(scheduler)  # the robots are the gateways'
     assert scheduler["restart"] == "unless-stopped"  # a deposed leader exits 3 and comes back as standby
     assert scheduler["depends_on"] == {
         "nats": {"condition": "service_healthy"},
         "postgres": {"condition": "service_healthy"},
-        "robot-port": {"condition": "service_started"},
     }
-    # no HTTP and, on a standby, no port: the image's /health check would fail; robot-port checks
+    # no HTTP: the image's /health check would fail; the gateways' checks ask the leader
     assert scheduler["healthcheck"] in ({"disable": True}, {"test": ["NONE"]})
-
-
-def test_the_schedulers_get_the_bus_the_database_and_the_robot_secrets(distributed):
-    scheduler = distributed["services"]["scheduler"]
     environment = scheduler["environment"]
-    assert environment["TXROBOT_BUS_URL"] == BUS_URL
-    assert environment["TXROBOT_DATABASE_URL"] == DATABASE_URL.format(password="txrobot")
-    # as the default gateway: the compose secret, the whole file
-    assert (
-        environment["TXROBOT_ROBOT_SECRETS"]
-        == distributed["services"]["txrobot"]["environment"]["TXROBOT_ROBOT_SECRETS"]
-    )
-    assert scheduler["secrets"] == distributed["services"]["txrobot"]["secrets"]
+    assert environment == {
+        "TXROBOT_BUS_URL": BUS_URL,
+        "TXROBOT_DATABASE_URL": DATABASE_URL.format(password="txrobot"),
+    }
     assert _mounts(scheduler) == {STATE_DIR: STATE_VOLUME}
     from txrobot._serve import urls
 
     assert urls(["scheduler"], environment) == (BUS_URL, environment["TXROBOT_DATABASE_URL"])
 
 
-def test_the_robot_port_is_published_and_healthy_while_a_scheduler_leads(distributed):
-    holder = distributed["services"]["robot-port"]
-    assert _published(holder) == {9090: "9090"}  # the default profile's host port for real robots
-    assert holder["command"] == ["sleep", "infinity"] and holder["init"] is True
-    test = holder["healthcheck"]["test"]
-    assert test[:2] == ["CMD", "python"] and "('127.0.0.1', 9090)" in test[-1]
-    assert "depends_on" not in holder  # it must outlive every scheduler
-
-
 @pytest.mark.parametrize(
-    ("name", "published"),
-    [pytest.param("gateway-1", "8765", id="gateway-1"), pytest.param("gateway-2", "8766", id="gateway-2")],
+    ("name", "published", "robots"),
+    [
+        pytest.param("gateway-1", "8765", "9090", id="gateway-1"),
+        pytest.param("gateway-2", "8766", "9091", id="gateway-2"),
+    ],
 )
-def test_two_gateways_serve_the_api_over_the_bus_on_different_host_ports(
-    distributed, monkeypatch, name, published
+def test_two_gateways_serve_the_api_and_the_robot_port_on_different_host_ports(
+    distributed, monkeypatch, name, published, robots
 ):
     gateway = distributed["services"][name]
     args = _parse_txrobot(gateway, monkeypatch)
     assert (args.command, args.roles, args.host, args.port) == ("serve", ["gateway"], "0.0.0.0", 8765)
-    assert _published(gateway) == {8765: published}
-    assert gateway["environment"]["TXROBOT_BUS_URL"] == BUS_URL
-    assert "TXROBOT_DATABASE_URL" not in gateway["environment"]  # it reaches the store through the scheduler
-    assert gateway["environment"]["TXROBOT_TOKEN"] in ("", None)  # gateway-1 generates, gateway-2 reads
+    assert (args.robot_host, args.robot_port, args.no_robot_port) == ("0.0.0.0", 9090, False)
+    assert _published(gateway) == {8765: published, 9090: robots}
+    environment = gateway["environment"]
+    assert environment["TXROBOT_BUS_URL"] == BUS_URL
+    # the task results robots report are kept in the store until the scheduler has them
+    assert environment["TXROBOT_DATABASE_URL"] == DATABASE_URL.format(password="txrobot")
+    assert environment["TXROBOT_TOKEN"] in ("", None)  # gateway-1 generates, gateway-2 reads
+    # as the default gateway: the compose secret, the whole file
+    default = distributed["services"]["txrobot"]
+    assert environment["TXROBOT_ROBOT_SECRETS"] == default["environment"]["TXROBOT_ROBOT_SECRETS"]
+    assert gateway["secrets"] == default["secrets"]
     assert _mounts(gateway) == {STATE_DIR: STATE_VOLUME}
     # GET /health, as the default gateway's (later: it answers once a scheduler leads)
-    assert gateway["healthcheck"]["test"] == distributed["services"]["txrobot"]["healthcheck"]["test"]
+    assert gateway["healthcheck"]["test"] == default["healthcheck"]["test"]
     from txrobot._serve import urls
 
-    assert urls(["gateway"], gateway["environment"]) == (BUS_URL, None)
+    assert urls(["gateway"], environment) == (BUS_URL, environment["TXROBOT_DATABASE_URL"])
 
 
 def test_the_second_gateway_starts_after_the_first_so_they_share_a_generated_token(distributed):
     assert distributed["services"]["gateway-1"]["depends_on"] == {
         "nats": {"condition": "service_healthy"},
-        "robot-port": {"condition": "service_started"},
+        "postgres": {"condition": "service_healthy"},
     }
     assert distributed["services"]["gateway-2"]["depends_on"] == {
         "gateway-1": {"condition": "service_healthy"}
@@ -467,18 +454,35 @@ def test_the_evaluation_workers_are_two_replicas_that_need_only_the_bus(distribu
     assert evaluation["image"] == distributed["services"]["scheduler"]["image"]  # the one image
 
 
+def test_the_llm_workers_are_two_replicas_of_the_embedded_model_that_need_only_the_bus(
+    distributed, monkeypatch
+):
+    llm = distributed["services"]["llm"]
+    args = _parse_txrobot(llm, monkeypatch)
+    assert (args.command, args.roles, args.llm) == ("serve", ["llm"], "local")  # the image's model
+    assert llm["deploy"]["replicas"] == 2  # one queue group: each generation goes to one of them
+    assert llm["environment"] == {"TXROBOT_BUS_URL": BUS_URL}
+    from txrobot._serve import urls
+
+    assert urls(["llm"], llm["environment"]) == (BUS_URL, None)
+    assert llm["depends_on"] == {"nats": {"condition": "service_healthy"}}
+    assert llm["healthcheck"] in ({"disable": True}, {"test": ["NONE"]})  # no HTTP
+    assert not {"ports", "volumes", "secrets", "network_mode"} & set(llm)
+    assert llm["restart"] == "unless-stopped"
+
+
 def test_the_distributed_token_and_ports_come_from_the_operators_environment():
     env = _compose_env(
         TXROBOT_TOKEN="s3cret",
         TXROBOT_API_PUBLISH="127.0.0.1:18765",
         TXROBOT_API_PUBLISH_2="127.0.0.1:18766",
         TXROBOT_ROBOT_PUBLISH="19090",
+        TXROBOT_ROBOT_PUBLISH_2="19091",
         TXROBOT_DB_PASSWORD="pg-s3cret",
     )
     services = _load_yaml(_compose("--profile", DISTRIBUTED, "config", env=env))["services"]
-    assert _published(services["gateway-1"]) == {8765: "127.0.0.1:18765"}
-    assert _published(services["gateway-2"]) == {8765: "127.0.0.1:18766"}
-    assert _published(services["robot-port"]) == {9090: "19090"}
+    assert _published(services["gateway-1"]) == {8765: "127.0.0.1:18765", 9090: "19090"}
+    assert _published(services["gateway-2"]) == {8765: "127.0.0.1:18766", 9090: "19091"}
     assert {services[name]["environment"]["TXROBOT_TOKEN"] for name in ("gateway-1", "gateway-2")} == {
         "s3cret"
     }
@@ -488,30 +492,31 @@ def test_the_distributed_token_and_ports_come_from_the_operators_environment():
 
 
 @pytest.mark.parametrize("name", [pytest.param(name, id=name) for name in sorted(DISTRIBUTED_NODES)])
-def test_the_distributed_nodes_are_the_default_loomos_at_the_leaders_robot_port(
+def test_the_distributed_nodes_are_the_default_loomos_at_both_gateways_robot_ports(
     distributed, monkeypatch, name
 ):
     node, loomo = distributed["services"][name], distributed["services"][DISTRIBUTED_NODES[name]["loomo"]]
-    gateway = DISTRIBUTED_NODES[name]["gateway"]
+    gateway, fallback = DISTRIBUTED_NODES[name]["gateway"], DISTRIBUTED_NODES[name]["fallback"]
     assert node["command"] == loomo["command"]  # txrobot node at the same start position
     args = _parse_txrobot(node, monkeypatch)
+    ports = f"{gateway}:9090,{fallback}:9090"  # its gateway's robot port first, the other's next
     assert (args.command, args.robot, args.gateway, args.advertise) == (
         "node",
         loomo["environment"]["TXROBOT_ROBOT"],
-        "robot-port:9090",
+        ports,
         name,
     )
+    from txrobot._node import _addresses
+
+    assert _addresses(args.gateway) == [(gateway, 9090), (fallback, 9090)]
     assert node["environment"] == {
         **loomo["environment"],
-        "TXROBOT_GATEWAY": "robot-port:9090",
-        "TXROBOT_ADVERTISE": name,  # the leader calls it back by its service name
+        "TXROBOT_GATEWAY": ports,
+        "TXROBOT_ADVERTISE": name,  # the gateway calls it back by its service name
         "TXROBOT_API": f"http://{gateway}:8765",
     }
     assert node["secrets"] == loomo["secrets"]
-    assert node["depends_on"] == {
-        "robot-port": {"condition": "service_healthy"},
-        gateway: {"condition": "service_healthy"},
-    }
+    assert node["depends_on"] == {gateway: {"condition": "service_healthy"}}
     assert node["healthcheck"] == loomo["healthcheck"]  # online in GET /robots of its gateway
     assert "ports" not in node
 

@@ -101,3 +101,15 @@ def test_bad_json_on_the_wire_is_rejected():
 def test_models_reject_unknown_fields():
     with pytest.raises(ValueError, match="extra"):
         models.Lease(resource_id="r", holder="h", epoch=1, priority=1, bogus=True)
+
+
+def test_assign_trusted_sets_fields_as_an_assignment_would_without_checking_them():
+    resource = models.Resource(id="loomo-1-base", robot="loomo-1", kind="LoomoBase", sharing="exclusive")
+    checked = resource.model_copy(deep=True)
+    checked.epoch, checked.holders = 7, ["tx-1"]
+    resource.assign_trusted(epoch=7, holders=["tx-1"])
+    assert resource == checked
+    unset = {"mode": "json", "exclude_unset": True}
+    assert resource.model_dump(**unset) == checked.model_dump(**unset)
+    resource.assign_trusted(epoch="not checked")  # the caller's promise: nothing looks at it
+    assert resource.epoch == "not checked"

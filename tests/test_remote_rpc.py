@@ -16,6 +16,7 @@ from typing import Any
 import httpx
 import pytest
 
+from txrobot.services.chat import ChatService
 from txrobot.services.exceptions import (
     InvalidArgument,
     InvalidParameterValue,
@@ -28,6 +29,7 @@ from txrobot.services.exceptions import (
     UnknownTrigger,
 )
 from txrobot.services.gateway import create_app
+from txrobot.services.llm import LLMService
 from txrobot.services.parameters import ParameterService
 from txrobot.services.remote import (
     SERVICES,
@@ -306,6 +308,8 @@ def test_a_server_refuses_a_target_that_lacks_a_served_method():
         pytest.param("resources", ResourceService, id="resources"),
         pytest.param("parameters", ParameterService, id="parameters"),
         pytest.param("plane", ControlPlane, id="plane"),
+        pytest.param("llm", LLMService, id="llm"),
+        pytest.param("chat", ChatService, id="chat"),
     ],
 )
 def test_each_served_protocol_is_the_real_services_signature(service: str, real: type):

@@ -19,13 +19,9 @@ import asyncio
 import contextlib
 import json
 import os
-import queue
-import re
 import signal
 import socket
 import subprocess
-import sys
-import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -34,6 +30,8 @@ from typing import Any
 
 import httpx
 import pytest
+from _processes import START_S, Process
+from _processes import until as _until
 from websockets.sync.client import connect as ws_connect
 
 from txrobot.examples import figure_3_6_triggers
@@ -50,62 +48,8 @@ nats_server = _nats.nats_server  # the fixtures, by their names
 postgres_server = _postgres.postgres_server
 postgres_url = _postgres.postgres_url
 
-ROOT = Path(__file__).resolve().parents[1]
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SECRET = "loomo-1-serve-test-secret-0123456789"
-#: Seconds any one process gets to start, print its line, or stop (2 shared cores, cold imports).
-START_S = 60.0
-
-
-class Process:
-    """One ``txrobot`` subprocess whose output lines are read in the background."""
-
-    def __init__(self, name: str, args: list[str], env: dict[str, str]) -> None:
-        self.name = name
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "txrobot.cli", *args],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        self.lines: list[str] = []
-        self._queue: queue.Queue[str | None] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self._queue.put(line.rstrip("\n"))
-        self._queue.put(None)
-
-    def expect(self, pattern: str, timeout: float = START_S) -> re.Match[str]:
-        """The first new output line matching ``pattern`` (fails with the output so far)."""
-        deadline = time.monotonic() + timeout
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                line = self._queue.get(timeout=left)
-            except queue.Empty:
-                break
-            if line is None:
-                self._queue.put(None)
-                break
-            self.lines.append(line)
-            if found := re.search(pattern, line):
-                return found
-        raise AssertionError(f"{self.name}: no line matching {pattern!r}; output: {self.lines[-40:]!r}")
-
-    def terminate(self, timeout: float = START_S) -> int:
-        """SIGTERM, and the exit status."""
-        self.proc.send_signal(signal.SIGTERM)
-        return self.proc.wait(timeout=timeout)
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                self.proc.kill()
-            self.proc.wait(timeout=10)
 
 
 @pytest.fixture
@@ -146,26 +90,25 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-def _scheduler(start: Callable[..., Process], env: dict[str, str], name: str, robot_port: int) -> Process:
-    return start(
-        name,
-        "serve",
-        "scheduler",
-        "--no-twin",
-        "--robot-port",
-        str(robot_port),
-        "--lease-period",
-        "1",
-        env=env,
-    )
+def _scheduler(start: Callable[..., Process], env: dict[str, str], name: str) -> Process:
+    return start(name, "serve", "scheduler", "--no-twin", "--lease-period", "1", env=env)
 
 
-def _gateway(start: Callable[..., Process], env: dict[str, str], name: str) -> tuple[Process, str]:
-    gateway = start(name, "serve", "gateway", "--port", "0", "--rpc-timeout", "5", env=env)
-    return gateway, gateway.expect(r"gateway API at (http://127\.0\.0\.1:\d+)")[1]
+def _gateway(
+    start: Callable[..., Process], env: dict[str, str], name: str, robot_port: int | None = None
+) -> tuple[Process, str]:
+    """A gateway process and its API's URL; with ``robot_port``, its Thrift robot port there."""
+    ports = ["--robot-port", str(robot_port)] if robot_port is not None else ["--no-robot-port"]
+    gateway = start(name, "serve", "gateway", "--port", "0", *ports, "--rpc-timeout", "5", env=env)
+    url = gateway.expect(r"gateway API at (http://127\.0\.0\.1:\d+)")[1]
+    if robot_port is not None:
+        gateway.expect(rf"robot nodes connect over Thrift to 127\.0\.0\.1:{robot_port}")
+    return gateway, url
 
 
-def _node(start: Callable[..., Process], env: dict[str, str], robot_port: int, time_scale: str) -> Process:
+def _node(
+    start: Callable[..., Process], env: dict[str, str], robot_port: int | str, time_scale: str
+) -> Process:
     node = _loomo(start, env, robot_port, time_scale)
     node.expect(r"loomo-1 registered")
     return node
@@ -174,19 +117,21 @@ def _node(start: Callable[..., Process], env: dict[str, str], robot_port: int, t
 def _loomo(
     start: Callable[..., Process],
     env: dict[str, str],
-    robot_port: int,
+    robot_port: int | str,
     time_scale: str,
     robot: str = "loomo-1",
     secret: str = SECRET,
 ) -> Process:
-    """A ``txrobot node`` (a FakeLoomo over Thrift), started: it prints ``ROBOT registered`` once in."""
+    """A ``txrobot node`` (a FakeLoomo over Thrift), started: it prints ``ROBOT registered`` once in.
+
+    ``robot_port``: a gateway's robot port on loopback, or ``HOST:PORT,HOST:PORT`` for several."""
     return start(
         "node" if robot == "loomo-1" else f"node-{robot}",
         "node",
         "--robot",
         robot,
         "--gateway",
-        f"127.0.0.1:{robot_port}",
+        robot_port if isinstance(robot_port, str) else f"127.0.0.1:{robot_port}",
         "--time-scale",
         time_scale,
         "--heartbeat",
@@ -197,15 +142,6 @@ def _loomo(
         secret,
         env=env,
     )
-
-
-def _until(check: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if result := check():
-            return result
-        time.sleep(0.05)
-    raise AssertionError(f"not within {timeout} s: {what}")
 
 
 def _online(client: httpx.Client) -> bool:
@@ -240,10 +176,10 @@ def _events_until(ws: Any, done: Callable[[dict[str, Any]], bool], timeout: floa
 @pytest.mark.timeout(240)
 def test_a_transaction_submitted_through_one_gateway_is_seen_through_the_other_and_runs(processes, env):
     robot_port = _free_port()
-    scheduler = _scheduler(processes, env, "scheduler", robot_port)
-    scheduler.expect(r"robot nodes connect over Thrift to 127\.0\.0\.1:(\d+)")
+    scheduler = _scheduler(processes, env, "scheduler")
+    scheduler.expect(r"scheduler serving")
     (gateway_a, url_a), (gateway_b, url_b) = (
-        _gateway(processes, env, "gw-a"),
+        _gateway(processes, env, "gw-a", robot_port),
         _gateway(processes, env, "gw-b"),
     )
     node = _node(processes, env, robot_port, "0.01")
@@ -286,6 +222,40 @@ def test_a_transaction_submitted_through_one_gateway_is_seen_through_the_other_a
     for process in (gateway_b, gateway_a, scheduler):
         assert process.terminate() == 0, process.lines[-20:]
         process.expect(r"stopped", 5)
+
+
+@pytest.mark.timeout(240)
+def test_a_robot_moves_to_the_other_gateway_when_its_gateway_dies_and_goes_on_working(processes, env):
+    port_a, port_b = _free_port(), _free_port()
+    scheduler = _scheduler(processes, env, "scheduler")
+    scheduler.expect(r"scheduler serving")
+    (gateway_a, _), (gateway_b, url_b) = (
+        _gateway(processes, env, "gw-a", port_a),
+        _gateway(processes, env, "gw-b", port_b),
+    )
+    node = _node(processes, env, f"127.0.0.1:{port_a},127.0.0.1:{port_b}", "0.01")
+    with httpx.Client(base_url=url_b, headers=AUTH, timeout=10) as b:
+        _until(lambda: _online(b), 30, "loomo-1 online")
+        gateway_a.proc.send_signal(signal.SIGKILL)
+        gateway_a.proc.wait(timeout=10)
+
+        def moved() -> list[str]:
+            ports = [e["payload"]["port"] for e in _page(b) if e["type"] == "robot.connected"]
+            return ports if len(ports) == 2 else []
+
+        first, second = _until(moved, 30, "loomo-1 registered with gateway B")
+        assert first != second and first.startswith("gateway.") and second.startswith("gateway.")
+        response = b.post("/transactions", json=_talk("Hello through gateway B", "moved"))
+        assert response.status_code == 201, response.text
+        tx_id = response.json()["id"]
+
+        def state() -> str:
+            return b.get(f"/transactions/{tx_id}").json()["state"]
+
+        assert _until(lambda: state() in ("finished", "aborted") and state(), 30, "ended") == "finished"
+    node.kill()
+    for process in (gateway_b, scheduler):
+        assert process.terminate() == 0, process.lines[-20:]
 
 
 def _page(client: httpx.Client) -> list[dict[str, Any]]:
@@ -398,12 +368,12 @@ def test_serve_without_the_bus_or_the_database_stops_with_a_message(roles, unset
 
 @pytest.mark.timeout(240)
 def test_the_standby_scheduler_takes_over_and_a_queued_transaction_still_runs(processes, env):
-    robot_port = _free_port()  # both schedulers' robot port: only the leader opens it
-    first = _scheduler(processes, env, "scheduler-1", robot_port)
-    first.expect(r"robot nodes connect over Thrift")
-    second = _scheduler(processes, env, "scheduler-2", robot_port)
+    robot_port = _free_port()
+    first = _scheduler(processes, env, "scheduler-1")
+    first.expect(r"scheduler serving")
+    second = _scheduler(processes, env, "scheduler-2")
     second.expect(r"standing by for the lease")
-    _, url = _gateway(processes, env, "gw")
+    _, url = _gateway(processes, env, "gw", robot_port)
     _node(processes, env, robot_port, "1")  # real speaking times: the long sentence takes seconds
     with httpx.Client(base_url=url, headers=AUTH, timeout=10) as client:
         _until(lambda: _online(client), 30, "loomo-1 online")
@@ -417,7 +387,7 @@ def test_the_standby_scheduler_takes_over_and_a_queued_transaction_still_runs(pr
         first.proc.send_signal(signal.SIGKILL)
         first.proc.wait(timeout=10)
         second.expect(r"leads \(term \d+\)", 30)
-        second.expect(r"robot nodes connect over Thrift")
+        second.expect(r"scheduler serving")
 
         def state(tx_id: str) -> str | None:
             response = client.get(f"/transactions/{tx_id}")
@@ -450,8 +420,9 @@ async def _evaluate_on_the_workers(bus_url: str, count: int) -> list[tuple[str, 
 @pytest.mark.timeout(240)
 def test_two_evaluation_processes_share_the_evaluations_on_the_schedulers_world(processes, env):
     robot_port = _free_port()
-    scheduler = _scheduler(processes, env, "scheduler", robot_port)
-    scheduler.expect(r"robot nodes connect over Thrift")
+    scheduler = _scheduler(processes, env, "scheduler")
+    scheduler.expect(r"scheduler serving")
+    _gateway(processes, env, "gw", robot_port)
     early = processes("eval-1", "serve", "evaluation", env=env)  # sees the node's pose live
     early.expect(r"evaluation worker (\S+) serving")
     _node(processes, env, robot_port, "0.01")
@@ -570,18 +541,24 @@ def test_the_standby_takes_over_under_load_and_no_acknowledged_transaction_is_lo
     or (running at the kill) aborted "gateway restarted"; the event log shows no exclusive resource
     leased twice at once and leases of both leaders; both workers evaluate; figure 3.6 holds."""
     env = _with_two_loomos(env, tmp_path)
-    robot_port = _free_port()
-    first = _scheduler(processes, env, "scheduler-1", robot_port)
+    port_a, port_b = _free_port(), _free_port()
+    first = _scheduler(processes, env, "scheduler-1")
     gateways = [
-        processes(name, "serve", "gateway", "--port", "0", "--rpc-timeout", "5", env=env)
-        for name in ("gw-a", "gw-b")
+        processes(
+            name, "serve", "gateway", "--port", "0", "--robot-port", str(port), "--rpc-timeout", "5", env=env
+        )
+        for name, port in (("gw-a", port_a), ("gw-b", port_b))
     ]
     workers = [processes(name, "serve", "evaluation", env=env) for name in ("eval-1", "eval-2")]
-    first.expect(r"robot nodes connect over Thrift")
-    second = _scheduler(processes, env, "scheduler-2", robot_port)
+    first.expect(r"scheduler serving")
+    second = _scheduler(processes, env, "scheduler-2")
+    # one Loomo on each gateway's robot port, the other gateway's as its fallback
     nodes = [
-        _loomo(processes, env, robot_port, "0.5", robot, secret)
-        for robot, secret in (("loomo-1", SECRET), ("loomo-2", SECRET_2))
+        _loomo(processes, env, f"127.0.0.1:{mine},127.0.0.1:{other}", "0.5", robot, secret)
+        for robot, secret, mine, other in (
+            ("loomo-1", SECRET, port_a, port_b),
+            ("loomo-2", SECRET_2, port_b, port_a),
+        )
     ]
     url_a, url_b = (gateway.expect(r"gateway API at (http://127\.0\.0\.1:\d+)")[1] for gateway in gateways)
     second.expect(r"standing by for the lease")

@@ -1,4 +1,5 @@
-"""The language model of ``txrobot up``: its options, the backend they name, and the warm-up.
+"""The language model of ``txrobot up`` (and ``txrobot serve llm``): its options, the backend they
+name, and the warm-up.
 
 Importing this module is cheap (``txrobot --help`` imports it): the backend's
 libraries load only when :func:`backend_of` makes a local backend.
@@ -12,10 +13,20 @@ import os
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from txrobot.llm import Environment
     from txrobot.llm.backends import Backend
+    from txrobot.llm.choices import ChoiceSettings
     from txrobot.services.llm import LLMService
 
-__all__ = ["LLM_CHOICES", "LLM_DIALECTS", "LLM_ENGINES", "add_llm_arguments", "backend_of", "warm_up"]
+__all__ = [
+    "LLM_CHOICES",
+    "LLM_DIALECTS",
+    "LLM_ENGINES",
+    "add_llm_arguments",
+    "backend_of",
+    "warm_model",
+    "warm_up",
+]
 
 #: ``--llm``: a backend name of :func:`txrobot.llm.backends.make_backend`, or none.
 LLM_CHOICES = ("local", "openai", "none")
@@ -27,7 +38,7 @@ LLM_DIALECTS = ("auto", "json_schema", "json_object_schema", "guided_json", "oll
 
 
 def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
-    """The ``--llm*`` options of ``txrobot up``."""
+    """The ``--llm*`` options of ``txrobot up`` and ``txrobot serve``."""
     env = os.environ.get
     parser.add_argument(
         "--llm", choices=LLM_CHOICES, default=env("TXROBOT_LLM", "local"), help="language model backend"
@@ -72,14 +83,17 @@ def _parallel(text: str) -> int:
     return value
 
 
-def backend_of(args: argparse.Namespace) -> Backend | None:
-    """The backend the options name (None for ``--llm none``), from the one backend factory."""
+def backend_of(args: argparse.Namespace, *, command: str = "txrobot up") -> Backend | None:
+    """The backend the options name (None for ``--llm none``), from the one backend factory.
+
+    ``command``: what a :class:`SystemExit` for a bad option names.
+    """
     from txrobot.llm.backends import DEFAULT_ADAPTER_CHOICE, make_backend
 
     if args.llm == "none":
         return None
     if args.llm == "openai" and not (args.llm_url and args.llm_model):
-        raise SystemExit("txrobot up: --llm openai needs --llm-url and --llm-model")
+        raise SystemExit(f"{command}: --llm openai needs --llm-url and --llm-model")
     if args.llm == "openai":
         dialect = getattr(args, "llm_dialect", None) or "auto"
         parallel = _parallel(str(getattr(args, "llm_parallel", None) or 1))
@@ -92,7 +106,7 @@ def backend_of(args: argparse.Namespace) -> Backend | None:
             "local", model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE, engine=engine
         )
     except ValueError as exc:  # an unknown model name, a missing optional model package, a bad adapter
-        raise SystemExit(f"txrobot up: {exc}") from exc
+        raise SystemExit(f"{command}: {exc}") from exc
 
 
 async def warm_up(service: LLMService) -> None:
@@ -102,19 +116,30 @@ async def warm_up(service: LLMService) -> None:
     with ``Retry-After`` (:func:`txrobot.llm.backends.readiness_of`); "language model ready" is
     printed once the model is warm. Backends without a local model need nothing.
     """
+    if getattr(service.backend, "load", None) is None:
+        return
+    await warm_model(service.backend, service.environment(), service.config.choices)
+
+
+async def warm_model(
+    backend: Backend, environment: Environment, settings: ChoiceSettings, *, command: str = "txrobot up"
+) -> None:
+    """Warm ``backend`` on the system prompt of ``environment`` and ``settings`` (see :func:`warm_up`).
+
+    A failure is printed (``command``: who says it), not raised: requests report it again.
+    """
     from txrobot.llm.backends import warm_backend
     from txrobot.llm.choices import chat_for
     from txrobot.llm.vocabulary import response_schema
 
-    if getattr(service.backend, "load", None) is None:
+    if getattr(backend, "load", None) is None:
         return
     try:
-        environment = service.environment()
-        messages = chat_for("hello", environment, service.config.choices)
+        messages = chat_for("hello", environment, settings)
         schema = response_schema(bounded=True, locations=environment.locations)
-        warmed = await warm_backend(service.backend, messages, schema)
+        warmed = await warm_backend(backend, messages, schema)
     except Exception as exc:  # the API still serves; requests will report the failure
-        print(f"txrobot up: the language model could not be loaded: {exc}", flush=True)
+        print(f"{command}: the language model could not be loaded: {exc}", flush=True)
         return
     with contextlib.suppress(Exception):
-        print(f"txrobot up: language model ready ({warmed.seconds or 0:.1f} s)", flush=True)
+        print(f"{command}: language model ready ({warmed.seconds or 0:.1f} s)", flush=True)

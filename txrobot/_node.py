@@ -27,12 +27,13 @@ async def run_node(args: argparse.Namespace) -> int:
     node = FakeLoomo(
         args.robot, x_cm=args.x, y_cm=args.y, locations=lambda: locations, time_scale=args.time_scale
     )
-    gateway_host, gateway_port = _address(args.gateway)
+    (gateway_host, gateway_port), *fallbacks = _addresses(args.gateway)
     listen_host, listen_port = _address(args.listen)
     link = ThriftLink(
         node,
         gateway_host,
         gateway_port,
+        fallbacks=fallbacks,
         listen_host=listen_host,
         listen_port=listen_port,
         advertise_host=args.advertise,
@@ -87,10 +88,15 @@ async def _locations(api: str, timeout: float) -> dict:
 
 
 def _address(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
+    host, _, port = text.strip().rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) < 65536:
         raise SystemExit(f"txrobot node: expected HOST:PORT, got {text!r}")
     return host, int(port)
+
+
+def _addresses(text: str) -> list[tuple[str, int]]:
+    """``HOST:PORT[,HOST:PORT...]``: the gateways' robot ports, the first tried first."""
+    return [_address(part) for part in text.split(",")]
 
 
 def _secret(args: argparse.Namespace) -> str:

@@ -3,16 +3,19 @@
 Roles:
 
 * ``scheduler``: the transaction, resource, trigger and parameter services (they share leases
-  synchronously, so they stay in one process) and the Thrift robot port. It campaigns for the
-  leader lease ``scheduler`` (a PostgreSQL advisory lock on ``TXROBOT_DATABASE_URL``); a standby
-  waits, and only the leader opens the store, schedules, serves its services on the bus
-  (``rpc.<service>.<method>``) and opens the robot port. A leader that loses the lease stops and
-  exits with status 3, so nothing it does afterwards counts (the resource service refuses its
-  grants anyway: fencing by the term).
+  synchronously, so they stay in one process). It campaigns for the leader lease ``scheduler`` (a
+  PostgreSQL advisory lock on ``TXROBOT_DATABASE_URL``); a standby waits, and only the leader opens
+  the store, schedules and serves its services on the bus (``rpc.<service>.<method>``). A leader
+  that loses the lease stops and exits with status 3, so nothing it does afterwards counts (the
+  resource service refuses its grants anyway: fencing by the term).
 * ``gateway``: REST and the event websocket over a :class:`~txrobot.services.remote.RemotePlane`
-  (the scheduler's services over the bus) and the event log of the bus's JetStream stream (one
-  history for every process: ``GET /events`` and ``/ws?after=ID`` on any gateway); any number side
-  by side.
+  (the scheduler's services over the bus), the event log of the bus's JetStream stream (one
+  history for every process: ``GET /events`` and ``/ws?after=ID`` on any gateway) and the Thrift
+  robot port (unless ``--no-robot-port``): a robot registers with any gateway and may move to
+  another; its heartbeats reach the leader over the bus, batched per round trip, and it stays
+  connected across a scheduler fail-over. Any number side by side.
+* ``llm``: a language model worker in the queue group ``llm`` (:mod:`txrobot._serve_llm`): the
+  leading scheduler's LLM and chat services generate on however many run; any number side by side.
 * ``evaluation``: a twin-evaluation worker in the queue group ``evaluation``
   (:mod:`txrobot._serve_evaluation`): each request goes to one of however many run, against the
   scheduler's world (poses from the bus, resources and locations over RPC); any number side by side.
@@ -32,15 +35,16 @@ import uuid
 from collections.abc import Coroutine, Mapping
 from typing import Any
 
+from txrobot._serve_llm import add_language, serve_llm
 from txrobot.services.eventlog import EventLog, EventLogConfig, LoggedBus, StreamEventLog, event_log_for
 from txrobot.services.gateway import Gateway, GatewayConfig
 from txrobot.services.leadership import LeaderLease, make_leader_lease
-from txrobot.services.remote import PlaneServers, RemotePlane
-from txrobot.services.robots import RobotCredentials
+from txrobot.services.remote import LEADING_TOPIC, PlaneServers, RemotePlane, RemoteRobots
+from txrobot.services.robots import RobotBridge, RobotCredentials
 from txrobot.services.robots.config import RobotPortConfig
 from txrobot.shared.bus import Bus, BusError, make_bus
-from txrobot.shared.store import make_store
-from txrobot.system import ControlPlane, ControlPlaneConfig
+from txrobot.shared.store import Store, make_store
+from txrobot.system import ControlPlane, ControlPlaneConfig, is_loopback
 
 __all__ = ["LEASE_NAME", "LOST_LEASE", "run_serve", "urls"]
 
@@ -50,8 +54,11 @@ LEASE_NAME = "scheduler"
 LOST_LEASE = 3
 
 
-def urls(roles: list[str], environ: Mapping[str, str] | None = None) -> tuple[str, str | None]:
-    """The bus URL (``nats://``) and, for a scheduler, the database URL (``postgresql://``).
+def urls(
+    roles: list[str], environ: Mapping[str, str] | None = None, *, robot_port: bool = True
+) -> tuple[str, str | None]:
+    """The bus URL (``nats://``) and, for a scheduler or a gateway with the robot port (``robot_port``),
+    the database URL (``postgresql://``).
 
     A missing or other URL is a :class:`SystemExit` saying what is needed: separate processes meet
     only on a network bus and keep their state only in a shared database.
@@ -64,13 +71,19 @@ def urls(roles: list[str], environ: Mapping[str, str] | None = None) -> tuple[st
             f"{bus or 'nothing'!r}; `txrobot up` runs everything in one process without one"
         )
     database = (environ.get("TXROBOT_DATABASE_URL") or "").strip()
-    if "scheduler" not in roles:
+    needs = (
+        "the scheduler needs TXROBOT_DATABASE_URL=postgresql://... (the state every scheduler shares and "
+        "the leader lease)"
+        if "scheduler" in roles
+        else "a gateway with the robot port needs TXROBOT_DATABASE_URL=postgresql://... (where it keeps "
+        "the task results robots report until the scheduler has them; --no-robot-port: none)"
+        if "gateway" in roles and robot_port
+        else None
+    )
+    if needs is None:
         return bus, None
     if database.partition("://")[0].lower() not in ("postgresql", "postgres"):
-        raise SystemExit(
-            "txrobot serve: the scheduler needs TXROBOT_DATABASE_URL=postgresql://... (the state every "
-            f"scheduler shares and the leader lease), got {_redacted(database) or 'nothing'!r}"
-        )
+        raise SystemExit(f"txrobot serve: {needs}, got {_redacted(database) or 'nothing'!r}")
     return bus, database
 
 
@@ -82,15 +95,18 @@ def _redacted(url: str) -> str:
 async def run_serve(args: argparse.Namespace) -> int:
     """Run the roles until cancelled (SIGTERM, Ctrl-C) or until one of them ends; its status."""
     roles = list(dict.fromkeys(args.roles))
-    bus_url, database_url = urls(roles)
+    bus_url, database_url = urls(roles, robot_port=not args.no_robot_port)
     work = []
     if "scheduler" in roles:
         assert database_url is not None
         work.append(asyncio.create_task(_stops(_scheduler(args, bus_url, database_url)), name="scheduler"))
     if "gateway" in roles:
-        work.append(asyncio.create_task(_stops(_gateway(args, bus_url)), name="gateway"))
+        robots = None if args.no_robot_port else database_url
+        work.append(asyncio.create_task(_stops(_gateway(args, bus_url, robots)), name="gateway"))
     if "evaluation" in roles:
         work.append(asyncio.create_task(_stops(_evaluation(args, bus_url)), name="evaluation"))
+    if "llm" in roles:
+        work.append(asyncio.create_task(_stops(serve_llm(args, bus_url, _open_bus)), name="llm"))
     try:
         done, _ = await asyncio.wait(work, return_when=asyncio.FIRST_COMPLETED)
         return max(task.result() for task in done)
@@ -140,30 +156,17 @@ async def _scheduler(args: argparse.Namespace, bus_url: str, database_url: str) 
 
 async def _lead(args: argparse.Namespace, lease: LeaderLease, bus_url: str, database_url: str) -> int:
     config = ControlPlaneConfig(twin=not args.no_twin)
-    gateway_config = GatewayConfig()
     plane = ControlPlane(
-        config=config,
-        bus=await _open_bus(bus_url),
-        store=make_store(database_url),
-        credentials=RobotCredentials.from_environment(gateway_config.state_dir),
-        leader=lease,
+        config=config, bus=await _open_bus(bus_url), store=make_store(database_url), leader=lease
     )
+    add_language(args, plane)  # the LLM and chat services, generating on the `serve llm` workers
     keeping = asyncio.create_task(lease.keep(), name="scheduler-lease")
     try:
         await plane.start()
-        robot_port = RobotPortConfig()
-        bridge = await plane.serve_robots(
-            args.robot_host,
-            args.robot_port,
-            tls=robot_port.server_tls(),
-            authenticate=robot_port.authenticate,
-        )
         async with PlaneServers(plane.bus, plane):
-            print(
-                f"txrobot serve: scheduler serving; robot nodes connect over Thrift to "
-                f"{args.robot_host}:{bridge.port}",
-                flush=True,
-            )
+            # after the subscriptions, on the same connection: whoever hears it reaches them
+            await plane.bus.publish(LEADING_TOPIC, {"term": lease.current_term()}, source="scheduler")
+            print("txrobot serve: scheduler serving (robot nodes connect to the gateways)", flush=True)
             await keeping  # returns once the lease is lost
         print("txrobot serve: scheduler lost the lease; stopping", file=sys.stderr, flush=True)
         return LOST_LEASE
@@ -174,24 +177,74 @@ async def _lead(args: argparse.Namespace, lease: LeaderLease, bus_url: str, data
         await plane.stop()
 
 
-async def _gateway(args: argparse.Namespace, bus_url: str) -> int:
+async def _gateway(args: argparse.Namespace, bus_url: str, database_url: str | None) -> int:
+    """REST, events and (with ``database_url``, where task results are kept) the Thrift robot port."""
     bus = await _open_bus(bus_url)
     logged: Bus = bus
     events: EventLog | StreamEventLog | None = None
+    store = make_store(database_url) if database_url is not None else None
+    bridge: RobotBridge | None = None
     try:
         logged, events = await _with_event_log(bus)
         config = GatewayConfig(host=args.host, port=args.port)
         plane = RemotePlane(logged, timeout=args.rpc_timeout, events=events)
+        if store is not None:
+            await store.open()
+            bridge = plane.bridge = await _robot_port(args, plane, store, config)
         async with Gateway(plane, config) as gateway:
             print(f"txrobot serve: gateway API at {gateway.url}", flush=True)
+            if bridge is not None:
+                print(
+                    f"txrobot serve: robot nodes connect over Thrift to {args.robot_host}:{bridge.port}",
+                    flush=True,
+                )
             if gateway.token_generated:
                 print(f"txrobot serve: generated API token (shown once): {gateway.token}", flush=True)
             await asyncio.Event().wait()
     finally:
+        if bridge is not None:
+            await bridge.stop()
+            if isinstance(bridge.resources, RemoteRobots):
+                await bridge.resources.aclose()
         await logged.close()  # and the bus under it
         if events is not None:
             await events.stop()
+        if store is not None:
+            await store.close()
     return 0
+
+
+async def _robot_port(
+    args: argparse.Namespace, plane: RemotePlane, store: Store, config: GatewayConfig
+) -> RobotBridge:
+    """The gateway's Thrift robot port: registrations, heartbeats and reachability go to the leader's
+    resource service over the bus; a robot may register with any gateway (the one it left closes its
+    session); accepted task results are kept in the shared store until the scheduler has them."""
+    settings = RobotPortConfig()
+    if not settings.authenticate and not is_loopback(args.robot_host):
+        raise SystemExit(
+            "txrobot serve: robot authentication may be turned off only on loopback, "
+            f"not on {args.robot_host!r}"
+        )
+    bridge = RobotBridge(
+        plane.bus,
+        RemoteRobots(plane.bus, timeout=args.rpc_timeout),
+        host=args.robot_host,
+        port=args.robot_port,
+        catalogue=plane.catalogue,
+        credentials=RobotCredentials.from_environment(config.state_dir),
+        authenticate=settings.authenticate,
+        tls=settings.server_tls(),
+        store=store,
+        runs=plane,
+        name=f"gateway.{socket.gethostname()}-{os.getpid()}",
+    )
+    try:
+        await bridge.start()
+    except OSError as exc:
+        await bridge.stop()
+        raise SystemExit(f"txrobot serve: the robot port {args.robot_host}:{args.robot_port}: {exc}") from exc
+    return bridge
 
 
 async def _with_event_log(bus: Bus) -> tuple[Bus, EventLog | StreamEventLog | None]:

@@ -61,7 +61,10 @@ def _parser() -> argparse.ArgumentParser:
     node = commands.add_parser("node", help="run one simulated Loomo robot node (Thrift)")
     node.add_argument("--robot", default=_env("TXROBOT_ROBOT", "loomo-1"), help="robot id")
     node.add_argument(
-        "--gateway", default=_env("TXROBOT_GATEWAY", "127.0.0.1:9090"), help="gateway HOST:PORT"
+        "--gateway",
+        default=_env("TXROBOT_GATEWAY", "127.0.0.1:9090"),
+        help="gateway HOST:PORT; several, comma-separated (the gateways of txrobot serve): moved on to "
+        "when the connection fails",
     )
     node.add_argument(
         "--listen", default=_env("TXROBOT_LISTEN", "127.0.0.1:0"), help="command server HOST:PORT"
@@ -112,7 +115,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: The roles of ``txrobot serve`` (txrobot/_serve.py).
-SERVE_ROLES = ("scheduler", "gateway", "evaluation")
+SERVE_ROLES = ("scheduler", "gateway", "evaluation", "llm")
 
 
 def _add_serve(commands: argparse._SubParsersAction) -> None:
@@ -133,10 +136,18 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
     serve.add_argument(
         "--robot-host",
         default=_env("TXROBOT_ROBOT_HOST", "127.0.0.1"),
-        help="Thrift bind address (scheduler)",
+        help="Thrift robot port bind address (gateway)",
     )
     serve.add_argument(
-        "--robot-port", type=int, default=int(_env("TXROBOT_ROBOT_PORT", "9090")), help="Thrift port (0: any)"
+        "--robot-port",
+        type=int,
+        default=int(_env("TXROBOT_ROBOT_PORT", "9090")),
+        help="Thrift robot port (gateway; 0: any)",
+    )
+    serve.add_argument(
+        "--no-robot-port",
+        action="store_true",
+        help="a gateway without the Thrift robot port (REST and events only; needs no TXROBOT_DATABASE_URL)",
     )
     serve.add_argument(
         "--lease-period", type=_positive_float, default=2.0, help="seconds of the scheduler's leader lease"
@@ -149,6 +160,10 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
     )
     serve.add_argument(
         "--no-twin", action="store_true", help="straight-line distances, no twin evaluation (scheduler)"
+    )
+    add_llm_arguments(serve)  # the model a `llm` worker serves; `--llm none`: a scheduler without one
+    serve.add_argument(
+        "--fewshot", default=None, help="few-shot examples for the chat (scheduler; as for txrobot up)"
     )
 
 

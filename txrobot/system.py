@@ -40,7 +40,7 @@ from txrobot.shared.robot import InProcessLink, RobotNode
 from txrobot.shared.store import Store, make_store
 from txrobot.shared.world import WorldView
 
-__all__ = ["ControlPlane", "ControlPlaneConfig"]
+__all__ = ["ControlPlane", "ControlPlaneConfig", "is_loopback"]
 
 
 @dataclass
@@ -198,7 +198,7 @@ class ControlPlane:
         ``authenticate=False`` (any secret accepted) is refused unless ``host``
         is a loopback address. ``tls``: the server's TLS context.
         """
-        if not authenticate and not _is_loopback(host):
+        if not authenticate and not is_loopback(host):
             raise ValueError(f"robot authentication may be turned off only on loopback, not on {host!r}")
         if self.bridge is None:
             bridge = RobotBridge(
@@ -243,6 +243,11 @@ class ControlPlane:
         """Why the robot is unreachable, or ``None`` while it is reachable (or unknown)."""
         return self.resources.unreachable(robot)
 
+    async def robot_runs(self, robot: str) -> list[str]:
+        """The task runs on ``robot`` whose results are awaited (what a robot port it reconnects to
+        accepts from it)."""
+        return self.transactions.runs_of(robot)
+
     async def stop(self) -> None:
         """Stop robots and services; idempotent."""
         if self.bridge is not None:
@@ -271,7 +276,7 @@ class ControlPlane:
         await self.stop()
 
 
-def _is_loopback(host: str) -> bool:
+def is_loopback(host: str) -> bool:
     if host == "localhost":
         return True
     try:

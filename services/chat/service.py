@@ -38,7 +38,7 @@ from .replies import (
     retry_note,
     wrong_input_text,
 )
-from .session import ChatSession
+from .session import ChatSession, ChatSessionView
 from .states import ChatState
 
 __all__ = ["COLLECTION", "ChatService"]
@@ -142,6 +142,33 @@ class ChatService:
     async def pick(self, session_id: str, number: int) -> ChatSession:
         """Pick choice ``number`` (1-based), like typing it."""
         return await self.send(session_id, str(number))
+
+    # -- awaitable views (what the gateway awaits, here or over the bus) -----
+
+    async def open(self) -> ChatSessionView:
+        """A new session (:meth:`create`), returned once it is committed."""
+        session = self.create()
+        await self.commit()
+        return session.view()
+
+    async def read(self, session_id: str) -> ChatSessionView:
+        """The session ``session_id`` as the API shows it (:meth:`get`, awaitable)."""
+        await self.start()
+        return self.get(session_id).view()
+
+    async def say(self, session_id: str, text: str) -> ChatSessionView:
+        """:meth:`send`, as the API shows the session afterwards."""
+        return (await self.send(session_id, text)).view()
+
+    async def choose(self, session_id: str, number: int) -> ChatSessionView:
+        """:meth:`pick`, as the API shows the session afterwards."""
+        return (await self.pick(session_id, number)).view()
+
+    async def end(self, session_id: str) -> None:
+        """Forget a session (:meth:`close`), returning once that is committed."""
+        await self.start()
+        self.close(session_id)
+        await self.commit()
 
     # -- figure 4.2 ----------------------------------------------------------
 

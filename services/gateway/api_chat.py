@@ -5,8 +5,9 @@ from __future__ import annotations
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from txrobot.services.chat import ChatService, ChatSessionView, ChatState
+from txrobot.services.chat import ChatSessionView, ChatState
 from txrobot.services.exceptions import Unavailable
+from txrobot.services.remote import ChatApi
 
 from ._deps import plane_of, rate_key
 from ._errors import ERROR_RESPONSES
@@ -34,7 +35,7 @@ class ChatPick(BaseModel):
     choice: int = Field(ge=1, le=100, description="The choice's number as shown (1-based).")
 
 
-def chat_of(request: Request) -> ChatService:
+def chat_of(request: Request) -> ChatApi:
     """The chat service, or 503 if the gateway runs without a language model."""
     service = plane_of(request).chat
     if service is None:
@@ -45,39 +46,34 @@ def chat_of(request: Request) -> ChatService:
 @router.post("/chat/sessions", response_model=ChatSessionView, status_code=201)
 async def create_session(request: Request) -> ChatSessionView:
     """Open a chat session (state ``start``, greeted); its id is the key to it."""
-    chat = chat_of(request)
-    session = chat.create()
-    await chat.commit()  # acknowledged only once committed
-    return session.view()
+    return await chat_of(request).open()  # acknowledged only once committed
 
 
 @router.get("/chat/sessions/{session_id}", response_model=ChatSessionView)
 async def get_session(request: Request, session_id: str) -> ChatSessionView:
     """A session's state, choices and transcript."""
-    return chat_of(request).get(session_id).view()
+    return await chat_of(request).read(session_id)
 
 
 @router.post("/chat/sessions/{session_id}/messages", response_model=ChatSessionView)
 async def send_message(request: Request, session_id: str, body: ChatInput) -> ChatSessionView:
     """Handle a typed line as figure 4.2 says; answers once the bot has replied (choices, verdict...)."""
     chat = chat_of(request)
-    if chat.get(session_id).state is ChatState.START:
+    if (await chat.read(session_id)).state is ChatState.START:
         _take_rate(request)  # an instruction costs a generation, like POST /llm/requests
-    return (await chat.send(session_id, body.text)).view()
+    return await chat.say(session_id, body.text)
 
 
 @router.post("/chat/sessions/{session_id}/pick", response_model=ChatSessionView)
 async def pick_choice(request: Request, session_id: str, body: ChatPick) -> ChatSessionView:
     """Pick a choice by its number, like typing it."""
-    return (await chat_of(request).pick(session_id, body.choice)).view()
+    return await chat_of(request).choose(session_id, body.choice)
 
 
 @router.delete("/chat/sessions/{session_id}", status_code=204, response_class=Response)
 async def close_session(request: Request, session_id: str) -> Response:
     """Forget a session."""
-    chat = chat_of(request)
-    chat.close(session_id)
-    await chat.commit()
+    await chat_of(request).end(session_id)  # once committed
     return Response(status_code=204)
 
 

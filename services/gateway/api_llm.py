@@ -7,9 +7,11 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from txrobot.llm import PROMPTS, ChoiceSettings, FewShotExample
-from txrobot.llm.backends import Readiness, readiness_of
+from txrobot.llm.backends import Readiness
 from txrobot.services.exceptions import InvalidArgument, Unavailable
-from txrobot.services.llm import Execution, LLMService, RequestRecord, RequestState
+from txrobot.services.llm import Execution, RequestRecord, RequestState
+from txrobot.services.llm.status import LLMStatus
+from txrobot.services.remote import LanguageApi
 
 from ._deps import plane_of, rate_key
 from ._errors import ERROR_RESPONSES, error_response
@@ -52,29 +54,7 @@ class ChooseRequest(BaseModel):
     choice: int = Field(ge=0, description="Index of the chosen answer.")
 
 
-class LLMStatus(BaseModel):
-    """The language model behind the service."""
-
-    backend: str
-    loaded: bool | None
-    settings: dict
-    dialect: str | None = Field(
-        None, description="OpenAI-compatible servers: how schemas are sent (None: not yet detected)."
-    )
-    constrained: bool | None = Field(
-        None, description="OpenAI-compatible servers: whether the server constrains answers to the schema."
-    )
-    note: str | None = Field(None, description="Why answers are unconstrained, or when the dialect is known.")
-    state: Readiness = Field(
-        Readiness.READY,
-        description="cold: loads on the first request; warming: loading now, POST /llm/requests answers "
-        "503 with Retry-After; ready; failed: the warm-up failed (warm_error says why).",
-    )
-    warm_seconds: float | None = Field(None, description="How long the warm-up took (or has taken so far).")
-    warm_error: str | None = Field(None, description="Why the warm-up failed.")
-
-
-def llm_of(request: Request) -> LLMService:
+def llm_of(request: Request) -> LanguageApi:
     """The LLM service, or 503 if the gateway runs without one."""
     service = plane_of(request).llm
     if service is None:
@@ -99,13 +79,14 @@ async def submit_request(
     While the model warms up (``GET /llm`` says ``warming``) this answers 503 with ``Retry-After``.
     """
     service = llm_of(request)
-    if readiness_of(service.backend).state is Readiness.WARMING:
+    if (await service.status()).state is Readiness.WARMING:
         return _warming()
     limit = getattr(request.app.state, "llm_rate", None)
     if limit is not None:
         limit.take(rate_key(request))
-    settings = _settings(service, body)
-    record = await service.submit(body.text, settings=settings, fewshot=_set_name(body, settings))
+    settings = _settings(await service.defaults(), body) if _overrides(body) else None
+    fewshot = None if settings is None else _set_name(body, settings)
+    record = await service.submit(body.text, settings=settings, fewshot=fewshot)
     if not wait:
         response.status_code = 202
         return record
@@ -115,7 +96,7 @@ async def submit_request(
 @router.get("/llm/requests", response_model=list[RequestRecord])
 async def list_requests(request: Request, limit: int = Query(100, ge=1, le=1000)) -> list[RequestRecord]:
     """User requests, newest first."""
-    return llm_of(request).list(limit)
+    return await llm_of(request).records(limit)
 
 
 @router.get("/llm/requests/{request_id}", response_model=RequestRecord)
@@ -124,7 +105,7 @@ async def get_request(
 ) -> RequestRecord:
     """One request with its choices; ``wait`` waits for them while it is generating."""
     service = llm_of(request)
-    record = service.get(request_id)
+    record = await service.record(request_id)
     if wait and record.state is RequestState.GENERATING:
         record = await service.wait(request_id, timeout=wait)
     return record
@@ -139,29 +120,7 @@ async def choose(request: Request, request_id: str, body: ChooseRequest) -> Exec
 @router.get("/llm", response_model=LLMStatus)
 async def status(request: Request) -> LLMStatus:
     """Which backend answers and with what defaults."""
-    service = llm_of(request)
-    settings = service.config.choices
-    structured = getattr(service.backend, "structured_output", None) or {}
-    warm = readiness_of(service.backend)
-    return LLMStatus(
-        backend=type(service.backend).__name__,
-        loaded=getattr(service.backend, "loaded", None),
-        settings={
-            "n": settings.n,
-            "temperature": settings.temperature,
-            "max_tokens": settings.max_tokens,
-            "guided": settings.guided,
-            "prompt": settings.prompt,
-            "fewshot": service.config.fewshot or None,
-            "examples": len(settings.examples),
-        },
-        dialect=structured.get("dialect"),
-        constrained=structured.get("constrained"),
-        note=structured.get("note"),
-        state=warm.state,
-        warm_seconds=None if warm.seconds is None else round(warm.seconds, 3),
-        warm_error=warm.error,
-    )
+    return await llm_of(request).status()
 
 
 def _warming() -> JSONResponse:
@@ -173,8 +132,14 @@ def _warming() -> JSONResponse:
     return response
 
 
-def _settings(service: LLMService, body: UserRequest) -> ChoiceSettings:
-    base = service.config.choices
+def _overrides(body: UserRequest) -> bool:
+    """Whether the request sets anything the service's defaults would otherwise decide."""
+    return any(
+        value is not None for value in (body.n, body.temperature, body.prompt, body.guided, body.fewshot)
+    )
+
+
+def _settings(base: ChoiceSettings, body: UserRequest) -> ChoiceSettings:
     if body.prompt is not None and body.prompt not in PROMPTS:
         known = ", ".join(PROMPTS)
         raise InvalidArgument(f"unknown prompt {body.prompt!r}; choose one of {known}", field="prompt")

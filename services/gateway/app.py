@@ -12,7 +12,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from txrobot import __version__
-from txrobot.llm.backends import readiness_of
+from txrobot.services.exceptions import Unavailable
 from txrobot.webui import WEBUI_DIR
 
 from . import (
@@ -85,10 +85,20 @@ def create_app(plane: PlaneView, token: str | TokenStore, config: GatewayConfig 
         plane = plane_of(request)
         robots = await plane.resources.robots()
         port = plane.bridge.port if plane.bridge is not None else 0
-        llm = readiness_of(plane.llm.backend).state.value if plane.llm is not None else None
+        llm = await _llm_readiness(plane)
         return Health(status="ok", version=__version__, robots=len(robots), robot_port=port, llm=llm)
 
     return app
+
+
+async def _llm_readiness(plane: PlaneView) -> str | None:
+    """The language model's readiness (None: none here, or its service does not answer)."""
+    if plane.llm is None:
+        return None
+    try:
+        return (await plane.llm.status()).state.value
+    except Unavailable:  # a scheduler without a language model: /health still answers
+        return None
 
 
 def _serve_webui(app: FastAPI) -> None:

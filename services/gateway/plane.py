@@ -9,14 +9,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
-from txrobot.services.remote import ServedPlane
+from txrobot.services.remote import ChatApi, LanguageApi, ServedPlane
 from txrobot.shared.bus import Bus
 from txrobot.shared.catalogue import Catalogue
 
 if TYPE_CHECKING:
-    from txrobot.services.chat import ChatService
     from txrobot.services.eventlog import EventHistory
-    from txrobot.services.llm import LLMService
 
 __all__ = ["PlaneView", "RobotPort"]
 
@@ -43,10 +41,14 @@ class PlaneView(ServedPlane, Protocol):
         ...
 
     @property
-    def llm(self) -> LLMService | None: ...
+    def llm(self) -> LanguageApi | None:
+        """The LLM service, awaited (:class:`~txrobot.services.llm.LLMService` or its proxy)."""
+        ...
 
     @property
-    def chat(self) -> ChatService | None: ...
+    def chat(self) -> ChatApi | None:
+        """The chat, awaited (:class:`~txrobot.services.chat.ChatService` or its proxy)."""
+        ...
 
     @property
     def bridge(self) -> RobotPort | None: ...

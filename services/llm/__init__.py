@@ -5,15 +5,18 @@ from .config import LLMServiceConfig
 from .exceptions import Busy, InvalidTransition, NoSuchChoice, TwinUnavailable, UnknownRequest
 from .records import Attempt, Execution, RequestRecord, RequestState
 from .service import LLMService
+from .status import BackendStatus, LLMStatus, backend_status
 
 __all__ = [
     "Attempt",
+    "BackendStatus",
     "Busy",
     "Evaluator",
     "Execution",
     "InvalidTransition",
     "LLMService",
     "LLMServiceConfig",
+    "LLMStatus",
     "Locations",
     "NoSuchChoice",
     "RequestRecord",
@@ -22,4 +25,5 @@ __all__ = [
     "Triggers",
     "TwinUnavailable",
     "UnknownRequest",
+    "backend_status",
 ]

@@ -56,6 +56,7 @@ from .collaborators import Evaluator, Locations, Transactions, Triggers
 from .config import LLMServiceConfig
 from .exceptions import Busy, NoSuchChoice, TwinUnavailable, UnknownRequest
 from .records import Attempt, Execution, RequestRecord, RequestState
+from .status import LLMStatus, backend_status
 
 __all__ = ["COLLECTION", "RESTART_REASON", "LLMService"]
 
@@ -172,6 +173,46 @@ class LLMService:
     def list(self, limit: int = 100) -> list[RequestRecord]:
         """The newest requests first."""
         return list(reversed(self._records.values()))[:limit]
+
+    # -- awaitable reads (what the gateway awaits, here or over the bus) ------
+
+    async def record(self, request_id: str) -> RequestRecord:
+        """The request ``request_id`` (:meth:`get`, awaitable)."""
+        await self.start()
+        return self.get(request_id)
+
+    async def records(self, limit: int = 100) -> list[RequestRecord]:
+        """The newest requests first (:meth:`list`, awaitable)."""
+        if limit < 1:
+            raise InvalidArgument(f"limit must be at least 1, got {limit}", field="limit")
+        await self.start()
+        return self.list(limit)
+
+    async def defaults(self) -> ChoiceSettings:
+        """What a request generates with unless it says otherwise (``config.choices``)."""
+        return self.config.choices
+
+    async def status(self) -> LLMStatus:
+        """The backend (its readiness too) and the defaults, as ``GET /llm`` shows them.
+
+        A backend whose generation runs elsewhere (:class:`~txrobot.services.remote.RemoteBackend`)
+        says itself how it stands (``describe()``): the workers' backend, not the proxy.
+        """
+        describe = getattr(self.backend, "describe", None)
+        backend = await describe() if describe is not None else backend_status(self.backend)
+        settings = self.config.choices
+        return LLMStatus(
+            **backend.model_dump(),
+            settings={
+                "n": settings.n,
+                "temperature": settings.temperature,
+                "max_tokens": settings.max_tokens,
+                "guided": settings.guided,
+                "prompt": settings.prompt,
+                "fewshot": self.config.fewshot or None,
+                "examples": len(settings.examples),
+            },
+        )
 
     async def choose(self, request_id: str, index: int) -> Execution:
         """Evaluate choice ``index`` on the twin and, if it passes, register it."""

@@ -28,14 +28,31 @@ class RpcServer:
     service. Calls run concurrently (at most ``concurrency`` at once; the rest wait in the
     subscription's queue). :meth:`start` subscribes at once: a request published after it
     returns is answered (on NATS, once the server has the subscription: ``flush`` the bus).
+
+    ``group``: a queue group (``bus.subscribe(..., group=)``): each call goes to one of the servers
+    of the group, so servers side by side share the calls (the ``txrobot serve llm`` workers).
+    ``errors``: further error classes that cross to the caller as themselves (service errors always
+    do; anything else is a :class:`RemoteFailure`).
     """
 
     def __init__(
-        self, bus: Bus, service: str, target: object, api: type[Any], *, concurrency: int = 64
+        self,
+        bus: Bus,
+        service: str,
+        target: object,
+        api: type[Any],
+        *,
+        concurrency: int = 64,
+        group: str | None = None,
+        errors: tuple[type[Exception], ...] = (),
     ) -> None:
         if concurrency < 1:
             raise ValueError(f"concurrency must be at least 1, got {concurrency}")
+        if group is not None and not group.strip():
+            raise ValueError("group must be a name or None, got an empty one")
         self.service = service
+        self.group = group
+        self._errors: tuple[type[Exception], ...] = (ServiceError, *errors)
         self._bus = bus
         self._target = target
         self._methods = methods_of(api)
@@ -50,7 +67,9 @@ class RpcServer:
     async def start(self) -> None:
         """Subscribe and serve (idempotent)."""
         if self._loop is None:
-            self._subscription = self._bus.subscribe(rpc_topic(self.service), maxsize=65536, owner=None)
+            self._subscription = self._bus.subscribe(
+                rpc_topic(self.service), maxsize=65536, owner=None, group=self.group
+            )
             self._loop = asyncio.create_task(self._serve(self._subscription), name=f"rpc-{self.service}")
 
     async def close(self) -> None:
@@ -88,7 +107,7 @@ class RpcServer:
             return  # a call nobody waits for is not made
         try:
             answer = {"result": await self._call(request)}
-        except ServiceError as exc:
+        except self._errors as exc:
             answer = {"error": encode_error(exc)}
         except Exception as exc:  # a bug: logged here, a RemoteFailure for the caller
             log.exception("rpc %s failed", request.type)

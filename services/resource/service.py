@@ -265,6 +265,17 @@ class ResourceService:
         for payload in revived:
             await self._publish("resource.online", resource=payload)
 
+    async def heartbeats(self, robots: Sequence[str]) -> list[str]:
+        """Record one heartbeat of each of ``robots`` (a gateway's beats of one moment, in one call);
+        the robots it does not know (each would have been :class:`UnknownRobot`), in order."""
+        unknown = []
+        for robot in robots:
+            if robot in self._robots:
+                await self.heartbeat(robot)
+            else:
+                unknown.append(robot)
+        return unknown
+
     async def set_reachable(self, robot: str, reason: str | None) -> None:
         """Mark ``robot`` unreachable (``reason``: its resources go offline) or reachable (``None``).
 
@@ -501,10 +512,10 @@ class ResourceService:
                 granted.append(entry.leases[holder].model_copy())
                 continue
             if resource.sharing is Sharing.EXCLUSIVE:
-                resource.epoch += 1
+                resource.assign_trusted(epoch=resource.epoch + 1)
             lease = Lease(resource_id=resource.id, holder=holder, epoch=resource.epoch, priority=priority)
             entry.leases[holder] = lease
-            resource.holders = [*resource.holders, holder]
+            resource.assign_trusted(holders=[*resource.holders, holder])
             granted.append(lease.model_copy())
         for lease in granted:
             await self._publish("resource.leased", lease=lease.model_dump(mode="json"))
@@ -526,7 +537,7 @@ class ResourceService:
 
     def _release(self, entry: _Entry, holder: str) -> None:
         del entry.leases[holder]
-        entry.resource.holders = [h for h in entry.resource.holders if h != holder]
+        entry.resource.assign_trusted(holders=[h for h in entry.resource.holders if h != holder])
         self._changed(entry.resource.id)
 
     def _changed(self, resource_id: str) -> None:

@@ -32,15 +32,15 @@ import contextlib
 import functools
 import logging
 import ssl
+import uuid
 from collections.abc import Awaitable, Callable
 from typing import Any
 
 from txrobot.idl import txrobot_thrift as _t
 from txrobot.services.durable import TASK_RESULTS, Durable
 from txrobot.services.exceptions import InvalidArgument, ServiceError, UnknownEventType, UnknownRobot
-from txrobot.services.resource import ResourceService
 from txrobot.shared._thrift import CONNECTION_ERRORS, ThriftClient, ThriftServer, current_connection
-from txrobot.shared.bus import Bus, InvalidTopic
+from txrobot.shared.bus import Bus, InvalidTopic, Subscription, SubscriptionClosed
 from txrobot.shared.catalogue import Catalogue, default_catalogue
 from txrobot.shared.clock import Clock, MonotonicClock
 from txrobot.shared.models import Lease, Resource, model_to_thrift, thrift_to_model
@@ -55,10 +55,14 @@ from txrobot.shared.robot.bus_protocol import (
 from txrobot.shared.store import Store
 
 from ._wire import check_struct, finite, text
+from .collaborators import RobotRegistry, RunLedger
 from .credentials import RobotCredentials
 from .exceptions import Forbidden, Unauthenticated, UnknownRun
 
-__all__ = ["RobotBridge"]
+__all__ = ["CONNECTED_TOPIC", "RobotBridge"]
+
+#: Announced by a robot port once a robot registered with it: ``{"robot": ..., "port": its name}``.
+CONNECTED_TOPIC = "robot.connected"
 
 log = logging.getLogger(__name__)
 
@@ -148,8 +152,7 @@ class _Session:
 
     async def unreachable(self, reason: str) -> None:
         """Keep the robot out of scheduling and ping it until it answers."""
-        with contextlib.suppress(UnknownRobot):
-            await self._bridge.resources.set_reachable(self.robot, reason)
+        await self._tell_reachable(reason)
         if self._watch is None or self._watch.done():
             self._watch = asyncio.create_task(self._reping(), name=f"{self.robot}-reping")
 
@@ -157,10 +160,20 @@ class _Session:
         while True:
             await self._bridge.clock.sleep(self._bridge.reping_interval)
             reason = await self._bridge.ping(self.client, self.robot)
-            with contextlib.suppress(UnknownRobot):
-                await self._bridge.resources.set_reachable(self.robot, reason)
-            if reason is None:
+            if await self._tell_reachable(reason) and reason is None:
                 return
+
+    async def _tell_reachable(self, reason: str | None) -> bool:
+        """Whether the resource service took the robot's reachability (it may be in another process,
+        unreachable for a moment: the re-ping tells it again)."""
+        try:
+            await self._bridge.resources.set_reachable(self.robot, reason)
+        except UnknownRobot:
+            return True  # unregistered meanwhile: nothing to tell
+        except ServiceError as exc:
+            log.warning("robot %s: reachability not recorded: %s", self.robot, exc)
+            return False
+        return True
 
 
 class RobotBridge:
@@ -175,7 +188,7 @@ class RobotBridge:
     def __init__(
         self,
         bus: Bus,
-        resources: ResourceService,
+        resources: RobotRegistry,
         *,
         host: str = "127.0.0.1",
         port: int = 0,
@@ -188,9 +201,22 @@ class RobotBridge:
         ping_timeout: float = 1.0,
         reping_interval: float = 1.0,
         store: Store | None = None,
+        runs: RunLedger | None = None,
+        name: str | None = None,
     ) -> None:
-        """``store``: where an accepted task result is kept until the transaction service records it."""
+        """``store``: where an accepted task result is kept until the transaction service records it
+        (shared by every robot port and the scheduler when they run in separate processes).
+
+        ``runs``: where a robot's unreported runs are learnt when it registers here without a session
+        here (it reconnected from another robot port); ``name``: this port's name in the
+        ``robot.connected`` events (default: a random one). A robot port closes its session of a robot
+        another port announced, so a robot's commands are served by the port it is connected to.
+        """
         self.bus = bus
+        self.name = name or f"robot-port-{uuid.uuid4().hex[:8]}"
+        self._runs = runs
+        self._connections: Subscription | None = None
+        self._follower: asyncio.Task[None] | None = None
         self._results = Durable(store, TASK_RESULTS)
         self.resources = resources
         self.credentials = credentials if credentials is not None else RobotCredentials()
@@ -217,10 +243,20 @@ class RobotBridge:
 
     async def start(self) -> int:
         """Listen; returns the bound port."""
+        if self._follower is None:
+            self._connections = self.bus.subscribe(CONNECTED_TOPIC, maxsize=4096, owner=None)
+            self._follower = asyncio.create_task(self._follow(self._connections), name="robot-port-handover")
         return await self._server.start()
 
     async def stop(self) -> None:
         """Stop listening and close every session (idempotent)."""
+        if self._connections is not None:
+            self._connections.close()
+        if self._follower is not None:
+            self._follower.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._follower
+        self._connections = self._follower = None
         await self._server.stop()
         for session in list(self._sessions.values()):
             await session.close()
@@ -392,5 +428,22 @@ class RobotBridge:
         if old is not None:
             session.runs |= old.runs  # the node re-registered with runs still going
             await old.close()
+        elif self._runs is not None:  # perhaps it was connected to another robot port with runs going
+            try:
+                session.runs |= set(await self._runs.robot_runs(robot))
+            except ServiceError as exc:
+                log.warning("robot %s: its unreported runs are unknown: %s", robot, exc)
+        await self.bus.publish(CONNECTED_TOPIC, {"robot": robot, "port": self.name}, source=self.name)
         if unreachable is not None:
             await session.unreachable(unreachable)
+
+    async def _follow(self, connections: Subscription) -> None:
+        """Close this port's session of a robot that registered with another port."""
+        with contextlib.suppress(SubscriptionClosed):
+            async for event in connections:
+                robot, port = event.payload.get("robot"), event.payload.get("port")
+                if port == self.name or robot not in self._sessions:
+                    continue
+                session = self._sessions.pop(robot)
+                log.info("robot %s moved to robot port %s; its session here is closed", robot, port)
+                await session.close()

@@ -177,7 +177,7 @@ class ResourceView:
             for victim in self.blockers(rid):
                 self._drop_lease(victim, rid)
             holders = [] if resource.sharing is Sharing.EXCLUSIVE else list(resource.holders)
-            resource.holders = [*holders, holder]
+            resource.assign_trusted(holders=[*holders, holder])  # the view's own copy, on the hot path
             self.holder_resources[holder].add(rid)
             self._lease_priority[holder][rid] = priority
             touched.add(resource.robot)

@@ -69,7 +69,7 @@ class Record:
                 transaction=self.id,
                 state=self.tx.state.value,
             )
-        self.tx.state = new
+        self.tx.assign_trusted(state=new)  # a member of the enum, checked against TRANSITIONS above
         if reason:
             self.tx.reason = reason
         if new in ENDED:

@@ -79,6 +79,13 @@ class BusTaskDispatcher(TaskDispatcher):
             self._robot_of.pop(run_id, None)
             self._stops.discard(run_id)
 
+    def runs_of(self, robot: str) -> list[str]:
+        return sorted(
+            run_id
+            for run_id, owner in self._robot_of.items()
+            if owner == robot and run_id in self._pending and not self._pending[run_id].done()
+        )
+
     async def robot_lost(self, robot: str) -> None:
         lost = [
             run_id

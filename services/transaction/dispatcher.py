@@ -32,6 +32,11 @@ class TaskDispatcher(ABC):
         The robot may still hear commands (only its heartbeats stopped): tell it to cancel them.
         """
 
+    def runs_of(self, robot: str) -> list[str]:
+        """The runs sent to ``robot`` whose results are still awaited (a gateway a robot reconnects
+        to accepts these results from it); dispatchers that do not track them have none."""
+        return []
+
     @abstractmethod
     async def run(self, robot: str, task: Task, leases: Sequence[Lease], run_id: str) -> TaskResult:
         """Run ``task`` on ``robot`` under ``leases``; cancelling cancels it on the robot."""

@@ -283,6 +283,10 @@ class TransactionService:
         """One transaction, as a copy."""
         return self._record(transaction_id).tx.model_copy(deep=True)
 
+    def runs_of(self, robot: str) -> list[str]:
+        """The task runs on ``robot`` whose results the service awaits."""
+        return self._dispatcher.runs_of(robot)
+
     async def list(self, state: TransactionState | None = None) -> list[Transaction]:
         """Transactions known (queued, running and recent history), oldest first."""
         return [
@@ -406,7 +410,7 @@ class TransactionService:
         record.move(TransactionState.RUNNING, call="start")
         record.plan, record.robots, record.waits_for = plan, robots, victims
         record.leases = {lease.resource_id: lease for lease in granted}
-        record.tx.leased = list(record.leases)
+        record.tx.assign_trusted(leased=list(record.leases))
         record.runner = asyncio.create_task(self._execute(record), name=f"transaction-{record.id}")
         record.runner.add_done_callback(lambda _task: self._ensure_settled(record))
 
@@ -679,12 +683,12 @@ class TransactionService:
         return record
 
     async def _publish(self, record: Record) -> None:
-        # Submitted with the event, so both are in the same commit; acknowledgements wait for it.
-        self._durable.save(record.id, doc_of(record))
+        # Submitted with the event, so both are in the same commit; acknowledgements wait for it. The
+        # event carries the document's dump of the transaction (neither is changed once made).
+        doc = doc_of(record)
+        self._durable.save(record.id, doc)
         await self._bus.publish(
-            f"transaction.{record.state.value}",
-            {"transaction": record.tx.model_dump(mode="json")},
-            source="transaction",
+            f"transaction.{record.state.value}", {"transaction": doc["tx"]}, source="transaction"
         )
 
     # -- restart ------------------------------------------------------------

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from txrobot.idl import txrobot_thrift as _t
-from txrobot.shared._thrift import ThriftClient, ThriftServer
+from txrobot.shared._thrift import CONNECTION_ERRORS, ThriftClient, ThriftServer
 from txrobot.shared.clock import Clock
 from txrobot.shared.models import (
     Event,
@@ -37,7 +37,13 @@ __all__ = ["ThriftLink", "ThriftUplink"]
 
 
 class ThriftUplink(Uplink):
-    """RobotGateway calls over Thrift; a refused call raises :class:`RobotError`."""
+    """RobotGateway calls over Thrift; a refused call raises :class:`RobotError`.
+
+    ``fallbacks``: other robot ports (gateways) of the same control plane. A call whose connection
+    fails moves the link on to the next address, round robin, for the calls after it; there the
+    first heartbeat is refused (the robot is not registered with that port) and the runtime
+    registers again.
+    """
 
     def __init__(
         self,
@@ -49,10 +55,13 @@ class ThriftUplink(Uplink):
         timeout: float = 5.0,
         secret: str = "",
         tls: ssl.SSLContext | None = None,
+        fallbacks: Sequence[tuple[str, int]] = (),
     ):
         self._client = ThriftClient(
             _t.RobotGateway, host, port, timeout=timeout, tls=tls, on_connect=self._authenticate
         )
+        self.addresses = [(host, port), *fallbacks]
+        """The robot ports this link may use, the one in use first after each move."""
         self.callback_host = callback_host
         self.callback_port = callback_port
         self._secret = secret
@@ -67,6 +76,15 @@ class ThriftUplink(Uplink):
             return await self._client.call(method, *args)
         except _t.ProtocolError as exc:
             raise RobotError(f"gateway refused {method}: {exc.kind}: {exc.message}", kind=exc.kind) from exc
+        except CONNECTION_ERRORS:
+            self._move_on()
+            raise
+
+    def _move_on(self) -> None:
+        """Use the next robot port from the next call on (the connection is closed already)."""
+        if len(self.addresses) > 1:
+            self.addresses.append(self.addresses.pop(0))
+            self._client.host, self._client.port = self.addresses[0]
 
     async def register(self, robot: str, resources: Sequence[Resource]) -> list[Resource]:
         wire = [model_to_thrift(r) for r in resources]
@@ -146,7 +164,9 @@ class ThriftLink(NodeRuntime):
         timeout: float = 5.0,
         secret: str = "",
         tls: ssl.SSLContext | None = None,
+        fallbacks: Sequence[tuple[str, int]] = (),
     ) -> None:
+        """``fallbacks``: the other gateways' robot ports, moved on to when a connection fails."""
         uplink = ThriftUplink(
             gateway_host,
             gateway_port,
@@ -155,6 +175,7 @@ class ThriftLink(NodeRuntime):
             timeout=timeout,
             secret=secret,
             tls=tls,
+            fallbacks=fallbacks,
         )
         super().__init__(node, uplink, clock=clock, heartbeat_interval=heartbeat_interval)
         self._thrift_uplink = uplink
