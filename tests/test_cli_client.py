@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import pytest
 
 from txrobot.cli import main
-from txrobot.shared.models import TransactionState
+from txrobot.shared.models import ResourceState, TransactionState
 
 from conftest import TOKEN, eventually
 
@@ -308,6 +308,9 @@ async def test_events_of_an_unreachable_gateway_is_one_line(env):
 
 async def test_estop_stops_every_robot(env, plane, thrift_loomo):
     await thrift_loomo("loomo-1")
+    # Regression (a full run on 2 loaded cores): the registration's ping of the node timed out, the
+    # robot was registered offline until the next ping, and the stop found no base to lease.
+    await eventually(lambda: _base_online(plane), timeout=10)
     result = await txrobot("estop", env=env)
     assert result.returncode == 0, result
     words = result.stdout.split()
@@ -315,6 +318,10 @@ async def test_estop_stops_every_robot(env, plane, thrift_loomo):
     stop = await plane.transactions.get(words[2])
     assert stop.priority == 101
     assert any(r.startswith("loomo-1") for r in stop.leased) and stop.leased[0] in result.stdout
+
+
+async def _base_online(plane) -> bool:
+    return (await plane.resources.get("loomo-1-base")).state is ResourceState.ONLINE
 
 
 async def test_estop_with_a_wrong_token_exits_1(env):

@@ -45,6 +45,7 @@ import _postgres
 from conftest import TOKEN
 
 nats_server = _nats.nats_server  # the fixtures, by their names
+restartable_nats = _nats.restartable_nats
 postgres_server = _postgres.postgres_server
 postgres_url = _postgres.postgres_url
 
@@ -255,6 +256,49 @@ def test_a_robot_moves_to_the_other_gateway_when_its_gateway_dies_and_goes_on_wo
         assert _until(lambda: state() in ("finished", "aborted") and state(), 30, "ended") == "finished"
     node.kill()
     for process in (gateway_b, scheduler):
+        assert process.terminate() == 0, process.lines[-20:]
+
+
+@pytest.mark.timeout(240)
+def test_a_bus_outage_between_the_processes_heals_and_the_robot_works_on(
+    processes, env, restartable_nats
+):
+    """The nats-server killed for two seconds and started again on its port and store: the
+    scheduler, the gateway and its robot port reconnect, the robot's heartbeats get through again
+    (it stays connected to its gateway), what was acknowledged before is still there, and a new
+    transaction runs."""
+    env = {**env, "TXROBOT_BUS_URL": f"{restartable_nats.url}?prefix=t{uuid.uuid4().hex[:12]}"}
+    robot_port = _free_port()
+    scheduler = _scheduler(processes, env, "scheduler")
+    scheduler.expect(r"scheduler serving")
+    gateway, url = _gateway(processes, env, "gw", robot_port)
+    node = _node(processes, env, robot_port, "0.01")
+    with httpx.Client(base_url=url, headers=AUTH, timeout=10) as client:
+        _until(lambda: _online(client), 30, "loomo-1 online")
+
+        def run(label: str) -> str:
+            response = client.post("/transactions", json=_talk(f"said {label}", label))
+            assert response.status_code == 201, response.text
+            tx_id = response.json()["id"]
+            _until(lambda: client.get(f"/transactions/{tx_id}").json()["state"] == "finished", 30, label)
+            return tx_id
+
+        before = run("before")
+        restartable_nats.stop()
+        time.sleep(2)
+        restartable_nats.start()
+
+        def answers() -> bool:
+            with contextlib.suppress(httpx.HTTPError):
+                return client.get("/robots").status_code == 200 and _online(client)
+            return False
+
+        _until(answers, 60, "the gateway answers again with loomo-1 online")
+        after = run("after")
+        assert client.get(f"/transactions/{before}").json()["state"] == "finished"
+        assert after != before
+    node.kill()
+    for process in (gateway, scheduler):
         assert process.terminate() == 0, process.lines[-20:]
 
 
