@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import shutil
+import tempfile
 from collections.abc import AsyncIterator, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +30,11 @@ playwright_api = pytest.importorskip(
     "playwright.async_api", reason="playwright is not installed (pip install -e '.[dev]')"
 )
 
-SCREENSHOTS = Path(__file__).resolve().parent.parent / "docs" / "screenshots"
+#: Where the page tests save their screenshots: a temporary folder, so a test run leaves the
+#: checkout as it was; ``TXROBOT_SCREENSHOTS=docs/screenshots`` refreshes docs/webui.md's.
+SCREENSHOTS = Path(
+    os.environ.get("TXROBOT_SCREENSHOTS") or Path(tempfile.gettempdir()) / "txrobot-screenshots"
+)
 
 #: Where each robot starts: living room and bedroom (as in thesis figure 3.6, one Loomo per room).
 START = {"loomo-1": (250.0, 150.0), "loomo-2": (250.0, 750.0)}
@@ -132,7 +138,7 @@ async def say(page: Any, text: str) -> None:
 
 
 async def screenshot(page: Any, name: str) -> None:
-    """Save docs/screenshots/<name>.png (referenced by docs/webui.md)."""
+    """Save ``<name>.png`` in :data:`SCREENSHOTS` (docs/screenshots/ for docs/webui.md when asked)."""
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     await page.screenshot(path=str(SCREENSHOTS / f"{name}.png"))
 
