@@ -171,3 +171,16 @@ def test_the_packaged_set_of_the_embedded_integration_resolves_by_name():
 
     assert named_sets()["smollm2-untuned"] == ("tbp-3", "tbp-0", "ld-0", "iie-1")
     assert len(examples_for(resolve_fewshot("smollm2-untuned"))) == 4
+
+
+@pytest.mark.parametrize(
+    "command", [pytest.param("txrobot up", id="up"), pytest.param("txrobot serve", id="serve")]
+)
+def test_an_unknown_fewshot_set_stops_the_command_that_was_given_it(command):
+    """Regression: `txrobot serve scheduler --fewshot NOSUCH` said "txrobot up: --fewshot: ..."."""
+    from txrobot._llm_setup import llm_config
+
+    assert llm_config(None, command=command) is None
+    with pytest.raises(SystemExit, match=rf"^{command}: --fewshot: "):
+        llm_config("no-such-set", command=command)
+    assert llm_config("smollm2-untuned", command=command).fewshot == "smollm2-untuned"

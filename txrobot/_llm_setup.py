@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from txrobot.llm import Environment
     from txrobot.llm.backends import Backend
     from txrobot.llm.choices import ChoiceSettings
-    from txrobot.services.llm import LLMService
+    from txrobot.services.llm import LLMService, LLMServiceConfig
 
 __all__ = [
     "LLM_CHOICES",
@@ -24,6 +24,7 @@ __all__ = [
     "LLM_ENGINES",
     "add_llm_arguments",
     "backend_of",
+    "llm_config",
     "warm_model",
     "warm_up",
 ]
@@ -81,6 +82,20 @@ def _parallel(text: str) -> int:
     if not 1 <= value <= 64:
         raise argparse.ArgumentTypeError(f"must be within 1..64, got {value}")
     return value
+
+
+def llm_config(fewshot: str | None, *, command: str = "txrobot up") -> LLMServiceConfig | None:
+    """The LLM service's settings with ``--fewshot``'s examples in the chat's prompt (None: the
+    defaults); an unknown set or a bad file is a :class:`SystemExit` naming ``command``."""
+    if not fewshot:
+        return None
+    from txrobot.llm.fewshot import FewShotError
+    from txrobot.services.llm.config import LLMServiceConfig
+
+    try:
+        return LLMServiceConfig(fewshot=fewshot)  # resolves the set; GET /llm then names it
+    except FewShotError as exc:
+        raise SystemExit(f"{command}: --fewshot: {exc}") from exc
 
 
 def backend_of(args: argparse.Namespace, *, command: str = "txrobot up") -> Backend | None:

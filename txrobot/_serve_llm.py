@@ -20,7 +20,7 @@ import os
 import socket
 from collections.abc import Awaitable, Callable
 
-from txrobot._llm_setup import backend_of, warm_model
+from txrobot._llm_setup import backend_of, llm_config, warm_model
 from txrobot.llm import Environment
 from txrobot.llm.choices import ChoiceSettings
 from txrobot.services.parameters import DEFAULT_LOCATIONS
@@ -69,7 +69,5 @@ def add_language(args: argparse.Namespace, plane: ControlPlane) -> None:
     """
     if args.llm == "none":
         return
-    from txrobot._up import _llm_config  # the --fewshot settings, as for txrobot up
-
     backend = RemoteBackend(plane.bus, timeout=args.rpc_timeout, generation_timeout=LONG_TIMEOUT)
-    plane.add_llm(backend, _llm_config(getattr(args, "fewshot", None)))
+    plane.add_llm(backend, llm_config(getattr(args, "fewshot", None), command=_COMMAND))

@@ -17,10 +17,9 @@ import sys
 from pathlib import Path
 
 from txrobot._demo import describe
-from txrobot._llm_setup import backend_of, warm_up
+from txrobot._llm_setup import backend_of, llm_config, warm_up
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.services.gateway import Gateway, GatewayConfig
-from txrobot.services.llm.config import LLMServiceConfig
 from txrobot.services.robots import RobotCredentials
 from txrobot.services.robots.config import RobotPortConfig
 from txrobot.shared.bus import Bus, BusError, make_bus
@@ -56,13 +55,13 @@ async def run_up(args: argparse.Namespace) -> int:
         config.tls_certfile = Path(tls_cert) if tls_cert else None
         config.tls_keyfile = Path(tls_key) if tls_key else None
     backend = backend_of(args)
-    llm_config = _llm_config(getattr(args, "fewshot", None))
+    settings = llm_config(getattr(args, "fewshot", None))
     robot_port = RobotPortConfig()
     credentials = RobotCredentials.from_environment(config.state_dir)
     store = open_store(config.state_dir)
     plane = ControlPlane(credentials=credentials, store=store, bus=await open_bus())
     if backend is not None:
-        plane.add_llm(backend, llm_config)  # before start, which restores the requests and chats
+        plane.add_llm(backend, settings)  # before start, which restores the requests and chats
     try:
         await plane.start()
     except StoreError as exc:
@@ -105,18 +104,6 @@ async def open_bus() -> Bus:
         return await make_bus(url)
     except (ValueError, BusError) as exc:
         raise SystemExit(f"txrobot up: TXROBOT_BUS_URL: {exc}") from exc
-
-
-def _llm_config(fewshot: str | None) -> LLMServiceConfig | None:
-    """The LLM service's settings with ``--fewshot``'s examples in the chat's prompt (None: the defaults)."""
-    if not fewshot:
-        return None
-    from txrobot.llm.fewshot import FewShotError
-
-    try:
-        return LLMServiceConfig(fewshot=fewshot)  # resolves the set; GET /llm then names it
-    except FewShotError as exc:
-        raise SystemExit(f"txrobot up: --fewshot: {exc}") from exc
 
 
 async def _serve(plane: ControlPlane, gateway: Gateway, robot_port: int, args: argparse.Namespace) -> None:
