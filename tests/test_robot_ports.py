@@ -55,6 +55,20 @@ async def _port(plane: ControlPlane, name: str, resources: object | None = None)
     return bridge
 
 
+def _loomo(
+    plane: ControlPlane, port: RobotBridge, *fallbacks: RobotBridge, time_scale: float = TIME_SCALE
+) -> ThriftLink:
+    """loomo-1 over Thrift at ``port``, moving on to ``fallbacks`` when its connection fails."""
+    return ThriftLink(
+        FakeLoomo("loomo-1", time_scale=time_scale),
+        "127.0.0.1",
+        port.port,
+        fallbacks=[("127.0.0.1", other.port) for other in fallbacks],
+        heartbeat_interval=0.05,
+        secret=plane.credentials.issue("loomo-1"),
+    )
+
+
 def _talk(words: int) -> dict:
     text = " ".join(["word"] * words)
     return {"priority": 5, "task_lists": [{"tasks": [{"kind": "LoomoTalk", "parameters": {"text": text}}]}]}
@@ -63,15 +77,7 @@ def _talk(words: int) -> dict:
 async def test_a_robot_moves_to_the_next_port_when_its_port_dies_and_its_running_task_still_reports(plane):
     first, second = await _port(plane, "port-a"), await _port(plane, "port-b")
     connected = plane.bus.subscribe(CONNECTED_TOPIC)
-    node = FakeLoomo("loomo-1", time_scale=0.3)  # about 10 s of speech at the real pace: 3 s here
-    link = ThriftLink(
-        node,
-        "127.0.0.1",
-        first.port,
-        fallbacks=[("127.0.0.1", second.port)],
-        heartbeat_interval=0.05,
-        secret=plane.credentials.issue("loomo-1"),
-    )
+    link = _loomo(plane, first, second, time_scale=0.3)  # about 10 s of speech at the real pace: 3 s
     try:
         await link.start()
         assert (await connected.get(timeout=2)).payload == {"robot": "loomo-1", "port": "port-a"}
@@ -97,14 +103,7 @@ async def test_a_robot_moves_to_the_next_port_when_its_port_dies_and_its_running
 async def test_a_port_closes_its_session_of_a_robot_that_registered_with_another_port(plane):
     """The robot lost its connection to port-a only (port-a lives on): port-b serves it alone."""
     first, second = await _port(plane, "port-a"), await _port(plane, "port-b")
-    link = ThriftLink(
-        FakeLoomo("loomo-1", time_scale=TIME_SCALE),
-        "127.0.0.1",
-        first.port,
-        fallbacks=[("127.0.0.1", second.port)],
-        heartbeat_interval=0.05,
-        secret=plane.credentials.issue("loomo-1"),
-    )
+    link = _loomo(plane, first, second)
     try:
         await link.start()
         assert first.robots == ["loomo-1"]
@@ -198,13 +197,7 @@ async def test_a_port_registers_and_beats_through_the_remote_robots_proxy(plane)
     """A gateway's port in front of the scheduler's resource service, over the bus."""
     async with RpcServer(plane.bus, "robots", plane.resources, RobotsApi):
         port = await _port(plane, "port-remote", RemoteRobots(plane.bus, timeout=5))
-        link = ThriftLink(
-            FakeLoomo("loomo-1", time_scale=TIME_SCALE),
-            "127.0.0.1",
-            port.port,
-            heartbeat_interval=0.05,
-            secret=plane.credentials.issue("loomo-1"),
-        )
+        link = _loomo(plane, port)
         try:
             await link.start()
             await eventually(lambda: plane.resources.unreachable("loomo-1") is None)
