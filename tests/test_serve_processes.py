@@ -384,6 +384,25 @@ def test_a_gateway_on_a_server_without_jetstream_stops_with_a_message(processes,
         server.wait(timeout=10)
 
 
+def test_a_gateway_without_the_robot_port_needs_no_database():
+    from txrobot._serve import urls
+
+    assert urls(["gateway"], {"TXROBOT_BUS_URL": "nats://127.0.0.1:4222"}, robot_port=False) == (
+        "nats://127.0.0.1:4222",
+        None,
+    )
+
+
+@pytest.mark.parametrize("role", ["transaction", "resource", "trigger", "parameters"])
+def test_the_schedulers_services_are_no_roles_of_their_own(role, capsys):
+    from txrobot.cli import main
+
+    with pytest.raises(SystemExit) as stopped:
+        main(["serve", role])
+    assert stopped.value.code == 2
+    assert f"{role!r} is not a role of its own" in capsys.readouterr().err
+
+
 def _listening(port: int) -> bool:
     with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
         return True
@@ -396,6 +415,12 @@ def _listening(port: int) -> bool:
         pytest.param(["gateway"], "TXROBOT_BUS_URL", "TXROBOT_BUS_URL must name a NATS server", id="no-bus"),
         pytest.param(
             ["scheduler"], "TXROBOT_DATABASE_URL", "needs TXROBOT_DATABASE_URL=postgresql", id="no-database"
+        ),
+        pytest.param(
+            ["gateway"],
+            "TXROBOT_DATABASE_URL",
+            "a gateway with the robot port needs TXROBOT_DATABASE_URL=postgresql",
+            id="robot-port-without-database",
         ),
     ],
 )

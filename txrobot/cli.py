@@ -116,6 +116,18 @@ def _parser() -> argparse.ArgumentParser:
 
 #: The roles of ``txrobot serve`` (txrobot/_serve.py).
 SERVE_ROLES = ("scheduler", "gateway", "evaluation", "llm")
+#: Services that exist only inside the role ``scheduler`` (they lease resources synchronously).
+_SCHEDULER_SERVICES = ("transaction", "resource", "trigger", "parameter", "parameters")
+
+
+def _serve_role(text: str) -> str:
+    if text in _SCHEDULER_SERVICES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a role of its own: the transaction, resource, trigger and parameter "
+            "services run together as the role 'scheduler' (the scheduler's tick leases resources "
+            "synchronously): txrobot serve scheduler"
+        )
+    return text
 
 
 def _add_serve(commands: argparse._SubParsersAction) -> None:
@@ -125,6 +137,7 @@ def _add_serve(commands: argparse._SubParsersAction) -> None:
     serve.add_argument(
         "roles",
         nargs="+",
+        type=_serve_role,
         choices=SERVE_ROLES,
         metavar="ROLE",
         help=f"one or more of {', '.join(SERVE_ROLES)}",
