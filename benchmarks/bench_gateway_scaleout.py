@@ -36,14 +36,10 @@ import asyncio
 import contextlib
 import math
 import os
-import queue
-import re
-import signal
 import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -58,56 +54,13 @@ from _postgres import embedded_postgres, fresh_database
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "bench-scaleout-token"
 
+sys.path.append(str(ROOT / "tests"))  # appended: benchmarks/_postgres.py stays the one imported above
+from _processes import Process  # noqa: E402  (the process harness of tests/test_serve_processes.py)
 
-class Service:
-    """One ``txrobot serve`` process in a session of its own; its output lines read in the background."""
 
-    def __init__(self, name: str, args: list[str], env: dict[str, str]) -> None:
-        self.name = name
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "txrobot.cli", "serve", *args],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines: list[str] = []
-        self._queue: queue.Queue[str | None] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.process.stdout is not None
-        for line in self.process.stdout:
-            self._queue.put(line.rstrip("\n"))
-        self._queue.put(None)
-
-    def expect(self, pattern: str, timeout: float = 90.0) -> re.Match[str]:
-        deadline = time.monotonic() + timeout
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                line = self._queue.get(timeout=left)
-            except queue.Empty:
-                break
-            if line is None:
-                break
-            self.lines.append(line)
-            if found := re.search(pattern, line):
-                return found
-        raise SystemExit(f"{self.name} did not print {pattern!r}; its output: {self.lines[-20:]!r}")
-
-    def cpu_seconds(self) -> float:
-        return cpu_seconds(self.process.pid)
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+def serve(name: str, args: list[str], env: dict[str, str]) -> Process:
+    """``txrobot serve ARGS`` in a session of its own (autogroup shares a busy CPU among sessions)."""
+    return Process(name, ["serve", *args], env, own_session=True)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -211,9 +164,9 @@ async def measure(args: argparse.Namespace, bus_url: str, database_url: str) -> 
             "TXROBOT_ROBOT_SECRETS": str(secrets),
         }
         ports = [free_port(), free_port()]
-        scheduler = Service("scheduler", ["scheduler", "--no-twin", "--llm", "none"], env)
+        scheduler = serve("scheduler", ["scheduler", "--no-twin", "--llm", "none"], env)
         gateways = [
-            Service(
+            serve(
                 f"gateway-{name}",
                 ["gateway", "--port", "0", "--robot-port", str(port), "--llm", "none"],
                 env,
@@ -253,7 +206,9 @@ async def measure(args: argparse.Namespace, bus_url: str, database_url: str) -> 
             for fleet in fleets:
                 await fleet.close()
             for service in reversed(services):
-                service.stop()
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    service.terminate(timeout=20)
+                service.kill()
 
 
 async def raise_heartbeat_timeout(url: str) -> None:

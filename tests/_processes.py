@@ -1,13 +1,15 @@
 """One ``txrobot`` subprocess whose output lines are read, and stamped, in the background.
 
-Shared by the multi-process tests (``tests/test_serve_processes.py``) and the benchmark that kills
-those processes (``benchmarks/bench_failover_processes.py``): no pytest here, so a script can
-import it too.
+Shared by the multi-process tests (``tests/test_serve_processes.py``) and the benchmarks that run
+those processes (``benchmarks/bench_failover_processes.py``, ``bench_gateway_scaleout.py``): no
+pytest here, so a script can import it too.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
+import os
 import queue
 import re
 import signal
@@ -33,7 +35,9 @@ class Process:
     moment (``time.time()``) each of them arrived, so a caller can time what a process printed.
     """
 
-    def __init__(self, name: str, args: list[str], env: dict[str, str]) -> None:
+    def __init__(self, name: str, args: list[str], env: dict[str, str], *, own_session: bool = False) -> None:
+        """``own_session``: start it in a session of its own, as a separate service would be (with
+        Linux's autogroup a busy CPU is shared among sessions: a benchmark's processes want this)."""
         self.name = name
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "txrobot.cli", *args],
@@ -42,6 +46,7 @@ class Process:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            start_new_session=own_session,
         )
         self.lines: list[str] = []
         self.stamps: list[float] = []
@@ -83,6 +88,14 @@ class Process:
         """SIGTERM, and the exit status."""
         self.proc.send_signal(signal.SIGTERM)
         return self.proc.wait(timeout=timeout)
+
+    def cpu_seconds(self) -> float:
+        """User and system CPU seconds the process has used so far (Linux ``/proc``; NaN elsewhere)."""
+        try:
+            fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rpartition(")")[2].split()
+        except OSError:
+            return math.nan
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     def kill(self) -> None:
         if self.proc.poll() is None:
