@@ -9,6 +9,7 @@ import pytest
 
 from txrobot.cli import main
 from txrobot.llm.training.dataset import read_dataset
+from txrobot.llm.training.phrasebank import LATEST_EDITION
 
 
 def test_train_data_writes_samples_and_their_seed(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
@@ -17,7 +18,8 @@ def test_train_data_writes_samples_and_their_seed(tmp_path: Path, capsys: pytest
     assert len(read_dataset(out)) == 12
     meta = json.loads((tmp_path / "train.meta.json").read_text())
     assert meta == {
-        "seed": 4, "edition": 2, "command": "txrobot train data --count 12 --seed 4 --edition 2", "count": 12
+        "seed": 4, "edition": LATEST_EDITION, "count": 12,
+        "command": f"txrobot train data --count 12 --seed 4 --edition {LATEST_EDITION}",
     }  # fmt: skip
     assert "12 samples" in capsys.readouterr().out
 

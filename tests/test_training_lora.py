@@ -34,7 +34,7 @@ SHORT_SYSTEM = (
 
 def _data(tmp_path: Path, count: int) -> Path:
     path = tmp_path / "train.jsonl"
-    write_dataset(generate_dataset(count, 3), path, {"seed": 3})
+    write_dataset(generate_dataset(count, 3, edition=2), path, {"seed": 3})  # short labels: a quick test
     return path
 
 
@@ -42,7 +42,7 @@ def _data(tmp_path: Path, count: int) -> Path:
 def test_prefix_reuse_gives_the_full_sequence_loss(tmp_path: Path):
     config = TrainConfig(output=tmp_path / "unused", system=SHORT_SYSTEM, threads=2)
     model, tokenizer = _peft_model(config)
-    rows = encode_samples(tokenizer, generate_dataset(3, 5), system=SHORT_SYSTEM)
+    rows = encode_samples(tokenizer, generate_dataset(3, 5, edition=2), system=SHORT_SYSTEM)
     with torch.no_grad():
         reused = _loss(model, rows, _prefix_cache(model, rows[0].prefix), train=False)
         full = _loss(model, rows, None, train=False)

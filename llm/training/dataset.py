@@ -3,7 +3,9 @@
 ``data/train.jsonl`` holds one sample a line (``prompt``, ``label``,
 ``human``); ``data/train.meta.json`` records the seed and the command that
 made it. No training prompt may be (nearly) an evaluation prompt: draws
-whose similarity to one reaches :data:`NEAR_DUPLICATE` are discarded.
+whose similarity to one reaches :data:`NEAR_DUPLICATE` are discarded. From
+edition 3 on the draws are checked against the blind held-out sets too
+(:data:`HELD_OUT_SETS`); editions 1-2 keep the filter their data was made with.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import random
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +30,7 @@ from .phrasebank import LATEST_EDITION, load_phrase_bank
 
 __all__ = [
     "DATA_DIR",
+    "HELD_OUT_SETS",
     "NEAR_DUPLICATE",
     "TRAIN_FILE",
     "Match",
@@ -42,6 +46,13 @@ DATA_DIR = Path(__file__).resolve().parent / "data"
 TRAIN_FILE = DATA_DIR / "train.jsonl"
 #: rapidfuzz ``ratio`` (0..100, on lower-cased words) from which two prompts count as near-duplicates.
 NEAR_DUPLICATE = 85.0
+#: The held-out sets no training prompt may be near (the blind measure; read here only to filter).
+HELD_OUT_SETS = (
+    files("txrobot.llm.evalset") / "heldout_all.jsonl",
+    files("txrobot.llm.evalset") / "heldout_basic.jsonl",
+)
+#: The first edition whose draws are filtered against :data:`HELD_OUT_SETS` as well.
+_HELD_OUT_FROM_EDITION = 3
 _MAX_DRAWS_PER_SAMPLE = 50
 
 
@@ -70,7 +81,7 @@ def generate_dataset(
         raise DatasetError(f"unknown phrase bank edition {edition!r}", edition=edition)
     bank, rng = load_phrase_bank(edition), random.Random(seed)
     settings = settings or EDITION_SETTINGS[edition]
-    eval_prompts = [_normal(item.prompt) for item in load_evaluation_set()]
+    eval_prompts = [_normal(p) for p in _guarded_prompts(held_out=edition >= _HELD_OUT_FROM_EDITION)]
     samples: dict[str, Sample] = {}
     for _ in range(count * _MAX_DRAWS_PER_SAMPLE):
         if len(samples) == count:
@@ -99,8 +110,8 @@ def near_duplicates(
 
 
 def check_no_eval_prompts(samples: Sequence[Sample]) -> None:
-    """Raise :class:`NearDuplicate` if any training prompt is near an evaluation prompt."""
-    matches = near_duplicates([s.prompt for s in samples], [i.prompt for i in load_evaluation_set()])
+    """Raise :class:`NearDuplicate` if any training prompt is near a prompt of the main or a held-out set."""
+    matches = near_duplicates([s.prompt for s in samples], _guarded_prompts(held_out=True))
     if matches:
         first = matches[0]
         raise NearDuplicate(
@@ -140,6 +151,15 @@ def read_dataset(path: Path = TRAIN_FILE) -> list[Sample]:
     if not samples:
         raise DatasetError(f"{path} holds no samples", path=str(path))
     return samples
+
+
+def _guarded_prompts(*, held_out: bool) -> list[str]:
+    """The main set's prompts, and the held-out sets' with ``held_out``."""
+    items = [
+        *load_evaluation_set(),
+        *(i for path in HELD_OUT_SETS if held_out for i in load_evaluation_set(path)),
+    ]
+    return [item.prompt for item in items]
 
 
 def _normal(text: str) -> str:

@@ -4,6 +4,9 @@ A sample is one to three direct phrases joined by connection words, and/or
 one or two event clauses ("when ..., {actions}") with one or more phrases
 each. The label is built from the same draws, so text and label always
 agree; the human-readable text is :func:`~txrobot.llm.sentences.describe`.
+From edition 3 a share of the samples is one *pattern* (``_patterns.py``):
+a kind of request whose label is computed from its draws (repeat N times,
+sorted words, shapes, parallel branches, ...), sometimes inside an event.
 Each phrase-bank edition has its settings (:data:`EDITION_SETTINGS`); a
 setting's neutral value draws nothing, so older editions' data is unchanged.
 """
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import random
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,6 +23,7 @@ from txrobot.shared.locations import DEFAULT_LOCATIONS
 
 from ..sentences import describe
 from ..vocabulary import Response
+from ._patterns import compute
 from .phrasebank import PhraseBank, PhraseKind
 
 __all__ = ["EDITION_SETTINGS", "GeneratorSettings", "Sample", "draw_sample"]
@@ -28,6 +33,7 @@ _JOINERS = (" and ", " and then ", ", then ")
 _LOCATIONS = sorted(DEFAULT_LOCATIONS)
 # the phrase kinds a LoomoBadUserResponseReceived event needs before it (a wait for an answer)
 _WAITS = ("ask_yes", "ask_no", "wait_yes", "wait_no", "ask_whether_yes", "ask_whether_no")
+_POLITE = ("please", "bitte")
 
 
 @dataclass(frozen=True)
@@ -48,6 +54,13 @@ class GeneratorSettings:
     """Most phrases in one event clause."""
     german_share: float = 0.0
     """Probability that a sample is drawn from the bank's German bank (0: never; no draw is made)."""
+    pattern_share: float = 0.0
+    """Probability that an English sample is one pattern of the bank (0: never; no draw is made)."""
+    pattern_event_share: float = 0.25
+    """Probability that a pattern that allows it (``eventable``) is put inside an event clause."""
+    strict_politeness: bool = False
+    """Openers and endings never repeat a "please" / "bitte" the text has (edition 3 on; edition 1-2:
+    only endings, and only "please", as their data was made)."""
 
     def __post_init__(self) -> None:
         for name, value, ok in (
@@ -58,6 +71,8 @@ class GeneratorSettings:
             ("event_share", self.event_share, 0 <= self.event_share <= 1),
             ("direct_with_events", self.direct_with_events, 0 <= self.direct_with_events <= 1),
             ("german_share", self.german_share, 0 <= self.german_share <= 1),
+            ("pattern_share", self.pattern_share, 0 <= self.pattern_share <= 1),
+            ("pattern_event_share", self.pattern_event_share, 0 <= self.pattern_event_share <= 1),
         ):
             if not ok:
                 raise ValueError(f"GeneratorSettings.{name} is out of range: {value!r}")
@@ -83,6 +98,10 @@ class Sample:
 EDITION_SETTINGS = {
     1: GeneratorSettings(),
     2: GeneratorSettings(length_decay=0.7, max_event_actions=3, german_share=0.12),
+    # about half new kinds (patterns, and the new phrase kinds among the rest), the rest as edition 2 draws
+    3: GeneratorSettings(
+        length_decay=0.7, max_event_actions=3, german_share=0.15, pattern_share=0.5, strict_politeness=True
+    ),
 }
 
 
@@ -91,6 +110,8 @@ def draw_sample(bank: PhraseBank, rng: random.Random, settings: GeneratorSetting
     settings = settings or GeneratorSettings()
     if settings.german_share and bank.german is not None and rng.random() < settings.german_share:
         bank = bank.german
+    if settings.pattern_share and bank.patterns and rng.random() < settings.pattern_share:
+        return _pattern_sample(bank, rng, settings)
     has_events = rng.random() < settings.event_share
     wants_direct = not has_events or rng.random() < settings.direct_with_events
     n_direct = _count(rng, settings.max_direct, settings.length_decay) if wants_direct else 0
@@ -106,9 +127,55 @@ def draw_sample(bank: PhraseBank, rng: random.Random, settings: GeneratorSetting
         text, entry = _event_clause(bank, rng, settings.max_event_actions, allow_bad_response=waits)
         clauses.append(text)
         entries.append(entry)
-    prompt = _sentence(bank, rng, list(direct_texts), clauses)
+    prompt = _sentence(bank, rng, list(direct_texts), clauses, strict=settings.strict_politeness)
     label = Response.model_validate(entries)
     return Sample(prompt, label, tuple(describe(label)))
+
+
+def _pattern_sample(bank: PhraseBank, rng: random.Random, settings: GeneratorSettings) -> Sample:
+    """One pattern of the bank, filled; a single-entry one sometimes inside an event clause."""
+    names = list(bank.patterns)
+    pattern = bank.patterns[
+        rng.choices(names, weights=[bank.patterns[n].options.get("weight", 1) for n in names])[0]
+    ]
+    draws = _Draws(rng, bank)
+    text, entries = compute(pattern, draws)
+    if pattern.options.get("eventable") and len(entries) == 1 and rng.random() < settings.pattern_event_share:
+        text, event = draws.event(text)
+        entries = [{"EventBased": {"event": event, "instructions": entries[0]["Direct"]["instructions"]}}]
+    label = Response.model_validate(entries)
+    # a pattern whose text is no request ("the kitchen is warmer than ...") is only addressed ("Loomo, ...")
+    vocative = pattern.options.get("imperative", True) is False
+    return Sample(
+        _sentence(bank, rng, [text], [], strict=True, vocative=vocative), label, tuple(describe(label))
+    )
+
+
+@dataclass(frozen=True)
+class _Draws:
+    """The generator's side of :class:`~._patterns.Draws`."""
+
+    rng: random.Random
+    bank: PhraseBank
+
+    def atom(self, names: Sequence[str]) -> tuple[str, list[Any]]:
+        return _fill(self.bank.atoms[self.rng.choice(list(names))], self.bank, self.rng)
+
+    def values(self) -> dict[str, tuple[str, Any]]:
+        return _values(self.bank, self.rng)
+
+    def distance(self, cm: int) -> str:
+        return (_distance_de if self.bank.values.get("language") == "de" else _distance)(cm, self.rng)
+
+    def event(self, actions: str) -> tuple[str, Any]:
+        event = _draw_kind(self.bank.events, self.rng, ("bad_response",))
+        values = _values(self.bank, self.rng)
+        text = (
+            self.rng.choice(event.phrases)
+            .replace("{actions}", actions)
+            .replace("{topic}", values["topic"][0])
+        )
+        return text, _resolve(event.label, values)
 
 
 def _count(rng: random.Random, most: int, decay: float) -> int:
@@ -138,23 +205,43 @@ def _event_clause(
     return text, {"EventBased": {"event": label, "instructions": instructions}}
 
 
-def _sentence(bank: PhraseBank, rng: random.Random, direct: list[str], clauses: list[str]) -> str:
+def _sentence(
+    bank: PhraseBank,
+    rng: random.Random,
+    direct: list[str],
+    clauses: list[str],
+    *,
+    strict: bool = False,
+    vocative: bool = False,
+) -> str:
     words = bank.values
     sentences = []
+    said = " ".join([*direct, *clauses]).lower()
+    openers = [o for o in words["openers"] if not _polite_twice(o, said)] if strict else words["openers"]
+    if vocative:
+        openers = [o for o in openers if re.fullmatch(r"((hey |hi |okay |hallo )?loomo, )?", o.lower())]
     if direct:
         chain = direct[0]
         for part in direct[1:]:
             chain += rng.choice(words["connectors"]) + part
-        sentences.append(rng.choice(words["openers"]) + chain)
+        sentences.append(rng.choice(openers) + chain)
     elif clauses:
-        clauses[0] = rng.choice(words["openers"]) + clauses[0]
+        clauses[0] = rng.choice(openers) + clauses[0]
     sentences.extend(clauses)
     text = sentences[0]
     for clause in sentences[1:]:
         separator = rng.choice(words["event_separators"])
         text += separator + (_capital(clause) if separator.rstrip().endswith(".") else clause)
-    endings = [e for e in words["endings"] if "please" not in e or "please" not in text.lower()]
+    if strict:
+        endings = [e for e in words["endings"] if not _polite_twice(e, text.lower())]
+    else:  # editions 1-2, as their data was made
+        endings = [e for e in words["endings"] if "please" not in e or "please" not in text.lower()]
     return _capital(text) + rng.choice(endings)
+
+
+def _polite_twice(addition: str, text: str) -> bool:
+    """Whether ``addition`` says a "please" / "bitte" that ``text`` already says."""
+    return any(word in addition.lower() and word in text for word in _POLITE)
 
 
 def _capital(text: str) -> str:
@@ -200,6 +287,9 @@ def _values(bank: PhraseBank, rng: random.Random) -> dict[str, tuple[str, Any]]:
     if "indirect_questions" in v:  # edition 2 on: later slots, so edition 1's draws stay as they were
         values["iq"] = tuple(rng.choice(v["indirect_questions"]))
         values["location2"] = (rng.choice([n for n in _LOCATIONS if n not in location]), None)
+    if "keywords" in v:  # edition 3 on, likewise
+        keyword = rng.choice(v["keywords"])
+        values["kw"] = (keyword, keyword)
     return values
 
 

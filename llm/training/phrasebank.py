@@ -10,20 +10,33 @@ The banks come in editions so that every committed data file stays
 reproducible: edition 1 is the three files above; edition 2 adds
 ``phrases/edition2.json`` (more kinds, phrases and values, merged into
 edition 1's) and a German bank, ``phrases/german.json`` (its own kinds; its
-value lists replace edition 1's, the numbers are inherited).
+value lists replace edition 1's, the numbers are inherited). Edition 3 merges
+``phrases/edition3.json`` on edition 2 the same way and ``phrases/german3.json``
+on the German bank, and adds *atoms* (short base-form phrases) and *patterns*
+(requests whose label is computed from what they draw, ``_patterns.py``).
 """
 
 from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
 
+from ._patterns import COMPUTE
 from .exceptions import PhraseBankError
 
-__all__ = ["EDITIONS", "LATEST_EDITION", "SLOTS", "PhraseBank", "PhraseKind", "load_phrase_bank"]
+__all__ = [
+    "EDITIONS",
+    "LATEST_EDITION",
+    "PATTERN_SLOTS",
+    "SLOTS",
+    "Pattern",
+    "PhraseBank",
+    "PhraseKind",
+    "load_phrase_bank",
+]
 
 #: Slots a phrase may use.
 SLOTS = (
@@ -42,11 +55,28 @@ SLOTS = (
     "iq",
     "topic",
     "actions",
+    "kw",
+)
+#: Slots a pattern phrase may use besides :data:`SLOTS` ({a} {b} {c} are atoms, in label order).
+PATTERN_SLOTS = (
+    "a",
+    "b",
+    "c",
+    "times",
+    "list",
+    "shape",
+    "side",
+    "clue",
+    "readings",
+    "chain",
+    "sup",
+    "taken",
+    "event",
 )
 #: The editions :func:`load_phrase_bank` knows.
-EDITIONS = (1, 2)
+EDITIONS = (1, 2, 3)
 #: The edition new data is made from.
-LATEST_EDITION = 2
+LATEST_EDITION = 3
 _SLOT = re.compile(r"\{(\w+)\}")
 _VALUE_LISTS = (
     "texts",
@@ -87,6 +117,24 @@ class PhraseBank:
     """Slot values and connection words (``values.json``); ``language`` names a bank's language."""
     german: PhraseBank | None = None
     """The German bank drawn from for a share of the samples (edition 2 on), or None."""
+    atoms: dict[str, PhraseKind] = field(default_factory=dict)
+    """Short base-form phrases that patterns combine (edition 3 on)."""
+    patterns: dict[str, Pattern] = field(default_factory=dict)
+    """Requests whose label is computed from their draws (edition 3 on)."""
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """A kind of request whose label a function of ``_patterns.py`` computes from the drawn values."""
+
+    name: str
+    """The key in the bank, e.g. ``repeat``."""
+    compute: str
+    """The name of the function that fills a phrase and computes its label."""
+    phrases: tuple[str, ...]
+    """Example phrases with ``{slot}`` placeholders (:data:`SLOTS` and :data:`PATTERN_SLOTS`)."""
+    options: dict[str, Any]
+    """The pattern's other fields (e.g. ``order``, ``shapes``), read by its function."""
 
 
 def load_phrase_bank(edition: int = LATEST_EDITION) -> PhraseBank:
@@ -94,20 +142,44 @@ def load_phrase_bank(edition: int = LATEST_EDITION) -> PhraseBank:
     if edition not in EDITIONS:
         raise PhraseBankError(f"unknown phrase bank edition {edition!r}; known: {EDITIONS}", edition=edition)
     instructions, events, values = _read("instructions.json"), _read("events.json"), _read("values.json")
-    german = None
+    german, atoms, patterns = None, {}, {}
     if edition >= 2:
-        extra = _read("edition2.json")
-        instructions = _merged_kinds(instructions, extra.get("instructions", {}), "edition2.json")
-        events = _merged_kinds(events, extra.get("events", {}), "edition2.json")
-        values = _merged_values(values, extra.get("values", {}))
+        instructions, events, values = _merged(instructions, events, values, "edition2.json")
         de = _read("german.json")
-        german = _bank(
-            de.get("instructions", {}), de.get("events", {}), {**values, **de.get("values", {})}, None
+        de_instructions, de_events, de_values = (
+            de.get("instructions", {}),
+            de.get("events", {}),
+            de.get("values", {}),
         )
-    return _bank(instructions, events, values, german)
+        if edition >= 3:
+            instructions, events, values = _merged(instructions, events, values, "edition3.json")
+            de_instructions, de_events, de_values = _merged(
+                de_instructions, de_events, de_values, "german3.json"
+            )
+            extra = _read("edition3.json")
+            atoms, patterns = _kinds(extra.get("atoms", {}), "atoms"), _patterns(extra.get("patterns", {}))
+        german = _bank(de_instructions, de_events, {**values, **de_values}, None)
+    return _bank(instructions, events, values, german, atoms, patterns)
 
 
-def _bank(instructions: dict, events: dict, values: dict[str, Any], german: PhraseBank | None) -> PhraseBank:
+def _merged(instructions: dict, events: dict, values: dict[str, Any], file: str) -> tuple[dict, dict, dict]:
+    """Edition ``file``'s kinds and values merged into the given ones."""
+    extra = _read(file)
+    return (
+        _merged_kinds(instructions, extra.get("instructions", {}), file),
+        _merged_kinds(events, extra.get("events", {}), file),
+        _merged_values(values, extra.get("values", {})),
+    )
+
+
+def _bank(
+    instructions: dict,
+    events: dict,
+    values: dict[str, Any],
+    german: PhraseBank | None,
+    atoms: dict[str, PhraseKind] | None = None,
+    patterns: dict[str, Pattern] | None = None,
+) -> PhraseBank:
     kinds = _kinds(instructions, "instructions"), _kinds(events, "events")
     if not kinds[0] or not kinds[1]:
         raise PhraseBankError(
@@ -120,7 +192,7 @@ def _bank(instructions: dict, events: dict, values: dict[str, Any], german: Phra
     absent = [name for name in _VALUE_LISTS if not values.get(name)]
     if absent:
         raise PhraseBankError(f"values lack non-empty lists {absent}", missing=absent)
-    return PhraseBank(*kinds, values, german)
+    return PhraseBank(*kinds, values, german, atoms or {}, patterns or {})
 
 
 def _merged_kinds(base: dict[str, Any], extra: dict[str, Any], file: str) -> dict[str, Any]:
@@ -164,3 +236,19 @@ def _kinds(data: dict[str, Any], file: str) -> dict[str, PhraseKind]:
             raise PhraseBankError(f"{file}: kind {name!r} uses unknown slots {sorted(unknown)}", kind=name)
         kinds[name] = PhraseKind(name, entry["label"], phrases)
     return kinds
+
+
+def _patterns(data: dict[str, Any]) -> dict[str, Pattern]:
+    patterns = {}
+    for name, entry in data.items():
+        phrases, compute = tuple(entry.get("phrases") or ()), entry.get("compute")
+        if not phrases or compute not in COMPUTE:
+            raise PhraseBankError(
+                f"pattern {name!r} needs phrases and a known compute, not {compute!r}", kind=name
+            )
+        unknown = {slot for p in phrases for slot in _SLOT.findall(p)} - set(SLOTS) - set(PATTERN_SLOTS)
+        if unknown:
+            raise PhraseBankError(f"pattern {name!r} uses unknown slots {sorted(unknown)}", kind=name)
+        options = {key: value for key, value in entry.items() if key not in ("phrases", "compute")}
+        patterns[name] = Pattern(name, compute, phrases, options)
+    return patterns
