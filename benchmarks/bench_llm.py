@@ -34,7 +34,14 @@ whitespace, prefix reuse) run with ``--guides``.
 * prefix reuse: the same request with the system prompt's keys/values cold
   (computed) and warm (reused).
 
+The model is the embedded one with the committed adapter under the prompt that adapter was trained
+with (``--adapter DIR``, ``--prompt NAME`` choose others). ``--versus ADAPTER=PROMPT`` adds a second
+setup (e.g. the previous adapter under the thesis' long prompt) beside it in ``--choices-only``
+(through the service, interleaved per request) and ``--eval`` (the 133 items, one after the other).
+
     .venv/bin/python benchmarks/bench_llm.py [--threads 2] [--eval] [--startup] [--up] [--stop] [--guides]
+    .venv/bin/python benchmarks/bench_llm.py --choices-only --eval --no-transformers \
+        --versus llm/training/adapters/smollm2-135m-r8-5ep=default
     .venv/bin/python benchmarks/bench_llm.py --builds "OpenMP=,no OpenMP=/tmp/noomp" --build-threads 2,1
 """
 
@@ -80,8 +87,12 @@ TYPICALS = (
 STORY = "Tell me a long story about a small robot that lives in an apartment."
 
 
-def _ask(text: str, temperature: float = 0.0) -> GenerationRequest:
-    system = Message("system", system_prompt("default", locations=sorted(DEFAULT_LOCATIONS)))
+#: The system prompt of every request (``--prompt``; main sets it).
+PROMPT = "default"
+
+
+def _ask(text: str, temperature: float = 0.0, prompt: str | None = None) -> GenerationRequest:
+    system = Message("system", system_prompt(prompt or PROMPT, locations=sorted(DEFAULT_LOCATIONS)))
     return GenerationRequest((system, Message("user", text)), temperature)
 
 
@@ -320,13 +331,22 @@ def _service_times(backend, reps: int) -> list[list]:
     """Through the LLM service: submit → the first ``llm.choice.ready`` → ``llm.choices.ready``,
     greedy first (now) and all in one call (before), interleaved on the same requests."""
     from txrobot.llm.choices import ChoiceSettings
+
+    orders = {
+        "greedy first": (backend, ChoiceSettings(greedy_first=True, prompt=PROMPT)),
+        "one call (before)": (backend, ChoiceSettings(greedy_first=False, prompt=PROMPT)),
+    }
+    return _through_service(orders, reps)
+
+
+def _through_service(variants: dict, reps: int) -> list[list]:
+    """``variants``: label -> (backend, ChoiceSettings); each typical request through an LLM service
+    of each, interleaved: [request, label, first choice s, all choices s, choices]."""
     from txrobot.services.llm import LLMService, LLMServiceConfig
     from txrobot.shared.bus import InProcessBus
 
     class _World:
         locations = DEFAULT_LOCATIONS
-
-    orders = {"greedy first": True, "one call (before)": False}
 
     async def one(bus, service, text: str) -> tuple[float, float, int]:
         events = bus.subscribe(["llm.choice.ready", "llm.choices.ready"])
@@ -349,13 +369,13 @@ def _service_times(backend, reps: int) -> list[list]:
         services = {
             name: LLMService(
                 bus, backend, transactions=None, triggers=None, world=_World(),  # type: ignore[arg-type]
-                config=LLMServiceConfig(choices=ChoiceSettings(greedy_first=greedy)),
+                config=LLMServiceConfig(choices=settings),
             )
-            for name, greedy in orders.items()
+            for name, (backend, settings) in variants.items()
         }  # fmt: skip
         rows = []
         for text in TYPICALS:
-            runs: dict[str, list[tuple[float, float, int]]] = {name: [] for name in orders}
+            runs: dict[str, list[tuple[float, float, int]]] = {name: [] for name in variants}
             for _ in range(reps):
                 for name, service in services.items():
                     runs[name].append(await one(bus, service, text))
@@ -370,11 +390,16 @@ def _service_times(backend, reps: int) -> list[list]:
     return asyncio.run(run())
 
 
-def _evaluation(engine: str, threads: int | None) -> list:
+def _evaluation(
+    engine: str, threads: int | None, adapter: Path | None = None, prompt: str | None = None
+) -> list:
     from txrobot.llm.runner import RunConfig, make_backend, run_evaluation, summarize
 
     with tempfile.TemporaryDirectory() as folder:
-        config = RunConfig(output=Path(folder) / "r.json", engine=engine, adapter=str(_adapter()))
+        config = RunConfig(
+            output=Path(folder) / "r.json", engine=engine, adapter=str(adapter or _adapter()),
+            prompt=prompt or PROMPT,
+        )  # fmt: skip
         backend = make_backend(config)
         if threads is not None:
             backend.config = dataclasses.replace(backend.config, threads=threads)
@@ -383,7 +408,7 @@ def _evaluation(engine: str, threads: int | None) -> list:
         seconds = time.perf_counter() - started
     overall = summarize(result.results).overall
     return [
-        engine,
+        f"{engine}, {Path(config.adapter or '-').name}, {config.prompt} prompt",
         overall.count,
         seconds,
         result.generation_seconds,
@@ -392,10 +417,14 @@ def _evaluation(engine: str, threads: int | None) -> list:
     ]
 
 
+#: The adapter of every engine (``--adapter``; main sets it; None: the committed one).
+ADAPTER: Path | None = None
+
+
 def _adapter() -> Path:
     from txrobot.llm.backends import default_adapter
 
-    adapter = default_adapter()
+    adapter = ADAPTER or default_adapter()
     if adapter is None:
         raise SystemExit("bench_llm: the committed adapter is missing")
     return adapter
@@ -582,15 +611,24 @@ def main() -> None:
         action="store_true",
         help="only the time to the first and to all three choices: both orders, and through the service",
     )
+    parser.add_argument("--adapter", help="the adapter folder (default: the committed one)")
+    parser.add_argument(
+        "--prompt", default="auto", help="system prompt (auto: the one the adapter was trained with)"
+    )
+    parser.add_argument(
+        "--versus", help="ADAPTER=PROMPT: a second setup beside it in --choices-only and --eval"
+    )
     args = parser.parse_args()
+    _setup(args)
     print(machine_line())
     print(load_line("start"))
+    print(f"adapter {_adapter()}, prompt {PROMPT}" + (f"; versus {args.versus}" if args.versus else ""))
     if args.builds is not None:
         _builds(args)
         return
     schema = response_schema(bounded=True, locations=Environment.of(DEFAULT_LOCATIONS).locations)
     started = time.perf_counter()
-    llama = LlamaCppBackend(LocalModelConfig(threads=args.threads))
+    llama = LlamaCppBackend(LocalModelConfig(threads=args.threads, adapter=_adapter()))
     llama.prepare(list(_ask("hello").messages), schema)
     parts = ", ".join(f"{k} {v:.2f} s" for k, v in llama.load_seconds.items())
     print(
@@ -599,6 +637,16 @@ def main() -> None:
     )
     if args.choices_only:
         _choices_only(args, llama, schema)
+        if not args.eval:
+            return
+        rows = [_evaluation("llamacpp", None)]
+        if args.versus:
+            rows.append(_evaluation("llamacpp", None, *_versus(args)))
+        print_table(
+            ["engine", "items", "wall s", "generation s", "parsable %", "mean score"], rows,
+            formats=[None, None, ".1f", ".1f", ".1f", ".3f"], title="evaluation, default runner settings",
+        )  # fmt: skip
+        print(load_line("after the evaluation"))
         return
     transformers = None
     if not args.no_transformers:
@@ -625,6 +673,9 @@ def main() -> None:
     if args.eval or args.eval_transformers:
         engines = (["llamacpp"] if args.eval else []) + (["transformers"] if args.eval_transformers else [])
         rows = [_evaluation(engine, None) for engine in engines]  # the engines' default threads
+        if args.versus:
+            adapter, prompt = _versus(args)
+            rows.append(_evaluation("llamacpp", None, adapter, prompt))
         print_table(
             ["engine", "items", "wall s", "generation s", "parsable %", "mean score"], rows,
             formats=[None, None, ".1f", ".1f", ".1f", ".3f"], title="evaluation, default runner settings",
@@ -698,8 +749,43 @@ def _builds(args) -> None:
     print(load_line("end"))
 
 
+def _setup(args) -> None:
+    """``--adapter`` and ``--prompt`` (auto: the adapter's own) into :data:`ADAPTER` and :data:`PROMPT`."""
+    from txrobot.llm.backends import adapter_prompt
+
+    global ADAPTER, PROMPT
+    ADAPTER = Path(args.adapter) if args.adapter else None
+    PROMPT = adapter_prompt(_adapter()) if args.prompt == "auto" else args.prompt
+
+
+def _versus(args) -> tuple[Path, str]:
+    adapter, _, prompt = args.versus.rpartition("=")
+    if not adapter or not prompt:
+        raise SystemExit(f"bench_llm: --versus takes ADAPTER=PROMPT, got {args.versus!r}")
+    return Path(adapter), prompt
+
+
 def _choices_only(args, llama: LlamaCppBackend, schema) -> None:
-    """Issue 17, greedy first: both orders of generation on the engine, then the LLM service's times."""
+    """Issue 17, greedy first: both orders of generation on the engine, then the LLM service's times
+    (with ``--versus``: this setup and the other, greedy first, interleaved)."""
+    if args.versus:
+        from txrobot.llm.choices import ChoiceSettings
+
+        adapter, prompt = _versus(args)
+        other = LlamaCppBackend(LocalModelConfig(threads=args.threads, adapter=adapter))
+        other.prepare(list(_ask("hello", prompt=prompt).messages), schema)
+        variants = {
+            f"{_adapter().name}, {PROMPT}": (llama, ChoiceSettings(prompt=PROMPT)),
+            f"{adapter.name}, {prompt}": (other, ChoiceSettings(prompt=prompt)),
+        }
+        print_table(
+            ["request", "setup", "first choice s", "all choices s", "choices"],
+            _through_service(variants, args.reps),
+            formats=[None, None, ".2f", ".2f", None],
+            title=f"LLM service, greedy first, {args.threads} thread(s), median of {args.reps} (interleaved)",
+        )  # fmt: skip
+        print(load_line("after the setups"))
+        return
     rows = _orders(llama, schema, args.reps)
     print_table(
         ["request", "order", "first choice s", "three choices s", "greedy tokens"], rows,

@@ -1,9 +1,14 @@
-"""System prompts (thesis §5.2.1): the default prompt and its markdown variant.
+"""System prompts (thesis §5.2.1): the default prompt, its markdown variant and a compact one.
 
 The prompt texts live in ``llm/prompts/*.md``; :func:`system_prompt` fills in
-the map's named locations and appends the JSON schema generated from the
-vocabulary and the closing instruction the thesis added, so the schema in a
-prompt can never drift from the models.
+the map's named locations and, for the thesis' prompts, appends the JSON
+schema generated from the vocabulary and the closing instruction the thesis
+added, so the schema in a prompt can never drift from the models.
+
+``compact`` (~350 tokens instead of ~2,400) lists the vocabulary in one line
+per type and leaves the schema out: it is for a model fine-tuned on it, whose
+answers guided generation keeps to the schema anyway. Attention over the long
+prefix doubles a small model's decoding step (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -18,7 +23,9 @@ from .vocabulary import response_schema
 __all__ = ["PROMPTS", "SCHEMA_FOOTER", "FewShotExample", "system_prompt"]
 
 #: Available prompt variants.
-PROMPTS = ("default", "markdown")
+PROMPTS = ("default", "markdown", "compact")
+#: The prompts that carry the JSON schema and the thesis' closing instruction.
+_WITH_SCHEMA = frozenset({"default", "markdown"})
 
 SCHEMA_FOOTER = (
     "ONLY give a response in the mentioned JSON format, no additional text and only exactly one response. "
@@ -48,9 +55,10 @@ def system_prompt(
         raise ValueError(f"unknown prompt {name!r}; choose one of {', '.join(PROMPTS)}")
     text = resources.files("txrobot.llm").joinpath("prompts", f"{name}.md").read_text(encoding="utf-8")
     names = ", ".join(f'"{location}"' for location in locations) or "(none)"
-    schema = json.dumps(response_schema(), separators=(",", ":"))
-    body = text.replace("{locations}", names).rstrip()
-    text = f"{body}\n\nJSON schema of the response:\n{schema}\n\n{SCHEMA_FOOTER}\n"
+    text = text.replace("{locations}", names).rstrip() + "\n"
+    if name in _WITH_SCHEMA:
+        schema = json.dumps(response_schema(), separators=(",", ":"))
+        text = f"{text}\nJSON schema of the response:\n{schema}\n\n{SCHEMA_FOOTER}\n"
     if examples:
         shots = "\n\n".join(f"Request: {e.request}\nResponse: {e.response}" for e in examples)
         text += f"\nExamples:\n\n{shots}\n"

@@ -124,7 +124,12 @@ def _add_model_options(run: argparse.ArgumentParser) -> None:
         default="xgrammar",
         help="guided generation library, or none (default xgrammar)",
     )
-    run.add_argument("--prompt", choices=("default", "markdown"), default="default", help="system prompt")
+    run.add_argument(
+        "--prompt",
+        default="auto",
+        help="system prompt: default, markdown, compact, or auto (the default: the prompt the adapter "
+        "was trained with, else default)",
+    )
     run.add_argument("--max-tokens", type=_positive, default=192, help="tokens per answer (default 192)")
     run.add_argument("--batch", type=_positive, default=8, help="prompts per backend call (default 8)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -189,16 +194,17 @@ def _config(args: argparse.Namespace, output: Path, **fields):
     from txrobot.llm.fewshot import resolve_fewshot
     from txrobot.llm.runner import RunConfig
 
+    adapter = _adapter(args)
     return RunConfig(
         output=output,
         backend=args.backend,
         engine=args.engine or default_engine(),
         model=args.model,
         base_url=args.base_url,
-        adapter=_adapter(args),
+        adapter=adapter,
         guided=args.guide != "none",
         guide="xgrammar" if args.guide == "none" else args.guide,
-        prompt=args.prompt,
+        prompt=_prompt(args.prompt, adapter),
         max_tokens=args.max_tokens,
         batch=args.batch,
         fewshot=resolve_fewshot(getattr(args, "fewshot", None)),
@@ -267,6 +273,13 @@ async def _closing(backend, coroutine):
         return await coroutine
     finally:
         await backend.aclose()
+
+
+def _prompt(name: str, adapter: str | None) -> str:
+    """``--prompt``; ``auto``: the prompt ``adapter`` was trained with (``default`` without one)."""
+    from txrobot.llm.backends import adapter_prompt
+
+    return adapter_prompt(Path(adapter) if adapter else None) if name == "auto" else name
 
 
 def _adapter(args: argparse.Namespace) -> str | None:

@@ -24,6 +24,7 @@ __all__ = [
     "LLM_ENGINES",
     "add_llm_arguments",
     "backend_of",
+    "chat_prompt",
     "llm_config",
     "warm_model",
     "warm_up",
@@ -52,6 +53,12 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         "gemma3-270m with the gemma extra), a .gguf file or a Hugging Face folder",
     )
     parser.add_argument("--adapter", default=env("TXROBOT_ADAPTER"), help="LoRA adapter folder (local)")
+    parser.add_argument(
+        "--prompt",
+        default=env("TXROBOT_LLM_PROMPT") or "auto",
+        help="system prompt: default, markdown, compact, or auto (the default: the prompt the local "
+        "model's adapter was trained with, else default)",
+    )
     parser.add_argument(
         "--llm-engine",
         choices=LLM_ENGINES,
@@ -84,18 +91,46 @@ def _parallel(text: str) -> int:
     return value
 
 
-def llm_config(fewshot: str | None, *, command: str = "txrobot up") -> LLMServiceConfig | None:
-    """The LLM service's settings with ``--fewshot``'s examples in the chat's prompt (None: the
-    defaults); an unknown set or a bad file is a :class:`SystemExit` naming ``command``."""
-    if not fewshot:
+def llm_config(
+    fewshot: str | None, *, prompt: str = "default", command: str = "txrobot up"
+) -> LLMServiceConfig | None:
+    """The LLM service's settings with ``--fewshot``'s examples and the system prompt ``prompt``
+    (from :func:`chat_prompt`) in the chat's prompt (None: the defaults); an unknown set or a bad
+    file is a :class:`SystemExit` naming ``command``."""
+    if not fewshot and prompt == "default":
         return None
+    from txrobot.llm.choices import ChoiceSettings
     from txrobot.llm.fewshot import FewShotError
     from txrobot.services.llm.config import LLMServiceConfig
 
-    try:
-        return LLMServiceConfig(fewshot=fewshot)  # resolves the set; GET /llm then names it
+    try:  # resolves the set; GET /llm then names it
+        return LLMServiceConfig(choices=ChoiceSettings(prompt=prompt), fewshot=fewshot or "")
     except FewShotError as exc:
         raise SystemExit(f"{command}: --fewshot: {exc}") from exc
+
+
+def chat_prompt(args: argparse.Namespace, *, command: str = "txrobot up") -> str:
+    """The system prompt ``--prompt`` names; ``auto``: the one the local model's adapter was trained
+    with (:func:`txrobot.llm.backends.adapter_prompt`), ``default`` for other backends.
+
+    An unknown name or an unreadable adapter log is a :class:`SystemExit` naming ``command``.
+    """
+    from txrobot.llm import PROMPTS
+    from txrobot.llm.backends import DEFAULT_ADAPTER_CHOICE, adapter_prompt, local_config
+
+    name = (getattr(args, "prompt", None) or "auto").strip()
+    if name != "auto":
+        if name not in PROMPTS:
+            known = ", ".join(PROMPTS)
+            raise SystemExit(f"{command}: --prompt: unknown prompt {name!r}; choose auto, {known}")
+        return name
+    if getattr(args, "llm", "local") != "local":
+        return "default"
+    try:
+        config = local_config(model=args.llm_model, adapter=args.adapter or DEFAULT_ADAPTER_CHOICE)
+        return adapter_prompt(config.adapter)
+    except ValueError as exc:
+        raise SystemExit(f"{command}: {exc}") from exc
 
 
 def backend_of(args: argparse.Namespace, *, command: str = "txrobot up") -> Backend | None:

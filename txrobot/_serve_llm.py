@@ -20,7 +20,7 @@ import os
 import socket
 from collections.abc import Awaitable, Callable
 
-from txrobot._llm_setup import backend_of, llm_config, warm_model
+from txrobot._llm_setup import backend_of, chat_prompt, llm_config, warm_model
 from txrobot.llm import Environment
 from txrobot.llm.choices import ChoiceSettings
 from txrobot.services.parameters import DEFAULT_LOCATIONS
@@ -38,6 +38,7 @@ async def serve_llm(args: argparse.Namespace, bus_url: str, open_bus: Callable[[
     backend = backend_of(args, command=_COMMAND)
     if backend is None:
         raise SystemExit(f"{_COMMAND} llm: --llm none leaves a language model worker nothing to serve")
+    settings = ChoiceSettings(prompt=chat_prompt(args, command=_COMMAND))  # the prompt the leader sends
     name = f"llm.{socket.gethostname()}-{os.getpid()}"
     try:
         bus = await open_bus(bus_url)
@@ -52,7 +53,7 @@ async def serve_llm(args: argparse.Namespace, bus_url: str, open_bus: Callable[[
                     flush=True,
                 )
                 environment = Environment.of(DEFAULT_LOCATIONS)
-                await warm_model(backend, environment, ChoiceSettings(), command=_COMMAND)
+                await warm_model(backend, environment, settings, command=_COMMAND)
                 await asyncio.Event().wait()  # until cancelled
         finally:
             await bus.close()
@@ -70,4 +71,5 @@ def add_language(args: argparse.Namespace, plane: ControlPlane) -> None:
     if args.llm == "none":
         return
     backend = RemoteBackend(plane.bus, timeout=args.rpc_timeout, generation_timeout=LONG_TIMEOUT)
-    plane.add_llm(backend, llm_config(getattr(args, "fewshot", None), command=_COMMAND))
+    prompt = chat_prompt(args, command=_COMMAND)
+    plane.add_llm(backend, llm_config(getattr(args, "fewshot", None), prompt=prompt, command=_COMMAND))

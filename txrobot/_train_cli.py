@@ -53,7 +53,7 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model", default=None, help="base model: a GGUF file or HF folder (default: embedded)"
     )
-    parser.add_argument("--prompt", choices=("default", "markdown"), default="default", help="system prompt")
+    parser.add_argument("--prompt", default="default", help="system prompt: default, markdown or compact")
     parser.add_argument("--rank", type=int, default=8, help="LoRA rank (default 8)")
     parser.add_argument("--alpha", type=int, default=16, help="LoRA alpha (default 16)")
     parser.add_argument(

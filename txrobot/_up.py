@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from txrobot._demo import describe
-from txrobot._llm_setup import backend_of, llm_config, warm_up
+from txrobot._llm_setup import backend_of, chat_prompt, llm_config, warm_up
 from txrobot.examples import figure_3_6_triggers, patrol_transaction
 from txrobot.services.gateway import Gateway, GatewayConfig
 from txrobot.services.robots import RobotCredentials
@@ -55,7 +55,7 @@ async def run_up(args: argparse.Namespace) -> int:
         config.tls_certfile = Path(tls_cert) if tls_cert else None
         config.tls_keyfile = Path(tls_key) if tls_key else None
     backend = backend_of(args)
-    settings = llm_config(getattr(args, "fewshot", None))
+    settings = llm_config(getattr(args, "fewshot", None), prompt=chat_prompt(args) if backend else "default")
     robot_port = RobotPortConfig()
     credentials = RobotCredentials.from_environment(config.state_dir)
     store = open_store(config.state_dir)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from txrobot.shared._lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from ._default_adapter import DEFAULT_ADAPTER, default_adapter
+    from ._default_adapter import DEFAULT_ADAPTER, adapter_prompt, default_adapter
     from ._guides import GUIDES
     from ._named_models import DEFAULT_MODEL_NAME
     from ._readiness import Readiness, WarmUp, readiness_of, warm_backend
@@ -42,6 +42,7 @@ __all__ = [
     "Readiness",
     "RunStats",
     "WarmUp",
+    "adapter_prompt",
     "default_adapter",
     "default_engine",
     "local_config",
@@ -54,7 +55,7 @@ __all__ = [
 lazy_exports(
     __name__,
     {
-        "._default_adapter": ("DEFAULT_ADAPTER", "default_adapter"),
+        "._default_adapter": ("DEFAULT_ADAPTER", "adapter_prompt", "default_adapter"),
         "._guides": ("GUIDES",),
         "._named_models": ("DEFAULT_MODEL_NAME",),
         "._readiness": ("Readiness", "WarmUp", "readiness_of", "warm_backend"),
