@@ -70,3 +70,10 @@ def test_an_adapter_with_a_broken_log_is_refused_naming_the_command(tmp_path):
 def test_the_service_settings_carry_the_prompt():
     assert llm_config(None, prompt="compact").choices.prompt == "compact"
     assert llm_config(None, prompt="default") is None  # the service's own defaults
+
+
+def test_the_committed_compact_adapter_is_served_under_the_compact_prompt():
+    from txrobot.llm.backends import DEFAULT_ADAPTER
+
+    compact = DEFAULT_ADAPTER.with_name("smollm2-135m-r8-compact")
+    assert chat_prompt(_args("--adapter", str(compact))) == "compact"

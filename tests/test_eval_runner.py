@@ -359,3 +359,29 @@ async def test_a_result_file_from_before_few_shot_sets_resumes_as_zero_shot(tmp_
     assert len(backend.answered) == 2
     with pytest.raises(ConfigMismatch, match="fewshot"):
         await run_evaluation(replace(cfg, fewshot=("aom-0",)), ScriptedBackend())
+
+
+@pytest.mark.parametrize(
+    ("extra", "expected"),
+    [
+        pytest.param([], "default", id="auto-five-epoch-adapter"),
+        pytest.param(
+            ["--adapter", "llm/training/adapters/smollm2-135m-r8-compact"], "compact", id="auto-compact"
+        ),
+        pytest.param(["--adapter", "none"], "default", id="auto-untuned"),
+        pytest.param(["--prompt", "markdown"], "markdown", id="named"),
+    ],
+)
+def test_eval_run_takes_the_prompt_the_adapter_was_trained_with(tmp_path, monkeypatch, extra, expected):
+    from txrobot.llm.backends import DEFAULT_ADAPTER
+
+    seen = []
+    monkeypatch.setattr(
+        runner_package, "make_backend", lambda config: seen.append(config) or ScriptedBackend()
+    )
+    monkeypatch.delenv("TXROBOT_ADAPTER", raising=False)
+    monkeypatch.chdir(DEFAULT_ADAPTER.parents[3])  # the checkout: the adapters are named relative to it
+    out = tmp_path / "a.json"
+    assert cli.main(["eval", "run", "--limit", "1", "--quiet", "--out", str(out), *extra]) == 0
+    assert seen[0].prompt == expected
+    assert f" {expected} " in json.loads(out.read_text())["label"]

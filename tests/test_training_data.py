@@ -87,6 +87,9 @@ HELD_OUT_FILE = files("txrobot.llm.evalset") / "heldout_basic.jsonl"
         pytest.param(
             2029, 2, "aed2cdb27ea0c47e0261e4f5bee9e3fcb2187f9b63d6563e6820b65596264fce", id="epoch-5"
         ),
+        pytest.param(  # the compact-prompt adapter's epoch (llm/training/adapters/smollm2-135m-r8-compact)
+            2031, 2, "08ec1bc537211b1f8c8699c62d7d9f0c1466ce2b5ecd1713ca87aca43640fa16", id="compact-epoch"
+        ),
         pytest.param(  # the data edition 3 was handed over with (issue 19)
             3001,
             3,
