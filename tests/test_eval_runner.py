@@ -22,7 +22,9 @@ from txrobot.llm.runner import (
     ResultFileError,
     RunConfig,
     SelectionError,
+    compare_answers,
     compare_results,
+    format_answer_check,
     format_comparison,
     load_results,
     run_evaluation,
@@ -240,6 +242,20 @@ async def test_compare_shows_the_difference_per_category_on_common_items(tmp_pat
     assert "| Basic Evaluation | 31 |" in text and "+0.000" in text and "93 only in A" in text
 
 
+async def test_compare_answers_lists_each_different_answer_with_both_scores(tmp_path):
+    a, b = await _two_runs(tmp_path)
+    same = compare_answers(a, b)
+    assert (same.common, same.identical, same.differences) == (40, 40, [])
+    assert format_answer_check(same).startswith("identical answers: 40 of 40")
+    first = b.results[0]
+    other = replace(first, output='[{"Direct": {"instructions": [{"LoomoSpeaks": "a|b"}]}}]', score=0.0)
+    check = compare_answers(a, replace(b, results=[other, *b.results[1:]]))
+    assert check.identical == 39 and [d.a.id for d in check.differences] == [first.id]
+    text = format_answer_check(check)
+    assert "identical answers: 39 of 40" in text and "lower on 1" in text
+    assert f"| {first.id} | {first.category} | {first.score:.3f} | 0.000 |" in text and "a\\|b" in text
+
+
 def test_the_cli_runs_reports_and_compares(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(runner_package, "make_backend", lambda config: ScriptedBackend())
     out = tmp_path / "cli.json"
@@ -252,6 +268,8 @@ def test_the_cli_runs_reports_and_compares(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "r" / "report.md").exists()
     assert cli.main(["eval", "compare", str(out), str(out)]) == 0
     assert "| Overall | 6 |" in capsys.readouterr().out
+    assert cli.main(["eval", "compare", "--answers", str(out), str(out)]) == 0
+    assert "identical answers: 6 of 6" in capsys.readouterr().out
 
 
 def test_the_cli_explains_bad_input(tmp_path, capsys):

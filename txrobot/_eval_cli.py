@@ -41,6 +41,9 @@ def add_eval_command(commands: argparse._SubParsersAction) -> None:
     compare = actions.add_parser("compare", help="the difference per category between two runs")
     compare.add_argument("a", help="result file A (the before)")
     compare.add_argument("b", help="result file B (the after)")
+    compare.add_argument(
+        "--answers", action="store_true", help="also list, item by item, the answers that differ and both scores"
+    )
     _add_fewshot(actions)
     _add_temperature(actions)
 
@@ -325,7 +328,12 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from txrobot.llm.runner import compare_results, format_comparison, load_results
+    from txrobot.llm.runner import compare_answers, compare_results, format_answer_check, format_comparison
+    from txrobot.llm.runner import load_results
 
-    print(format_comparison(compare_results(load_results(args.a), load_results(args.b))))
+    a, b = load_results(args.a), load_results(args.b)
+    print(format_comparison(compare_results(a, b)))
+    if args.answers:
+        print()
+        print(format_answer_check(compare_answers(a, b)))
     return EXIT_OK

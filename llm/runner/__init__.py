@@ -4,11 +4,19 @@
 :func:`summarize` aggregates parsability and mean score per category and
 subcategory; :func:`write_report` renders markdown or HTML with bar charts
 like the thesis' figures 5.3-5.6; :func:`compare_results` shows the
-difference per category between two runs. How to use it: docs/evaluation-runner.md.
+difference per category between two runs and :func:`compare_answers` item by item. How to use it: docs/evaluation-runner.md.
 """
 
 from .aggregate import Group, Summary, summarize
-from .compare import Comparison, compare_results, format_comparison
+from .compare import (
+    AnswerCheck,
+    AnswerDifference,
+    Comparison,
+    compare_answers,
+    compare_results,
+    format_answer_check,
+    format_comparison,
+)
 from .config import BACKENDS, IDENTITY_FIELDS, RunConfig
 from .exceptions import ConfigMismatch, GenerationFailed, ResultFileError, RunnerError, SelectionError
 from .factory import local_model_config, make_backend, schema_digest, schema_for
@@ -23,6 +31,8 @@ __all__ = [
     "FORMAT",
     "IDENTITY_FIELDS",
     "VERSION",
+    "AnswerCheck",
+    "AnswerDifference",
     "Comparison",
     "ConfigMismatch",
     "GenerationFailed",
@@ -34,9 +44,11 @@ __all__ = [
     "RunnerError",
     "SelectionError",
     "Summary",
+    "compare_answers",
     "compare_results",
     "evalset_digest",
     "evaluate_answer",
+    "format_answer_check",
     "format_comparison",
     "load_results",
     "local_model_config",

@@ -1,13 +1,27 @@
-"""The difference between two runs, per category (and overall), on the items both have results for."""
+"""The difference between two runs on the items both have results for.
+
+:func:`compare_results` gives it per category (and overall); :func:`compare_answers` item by item,
+the check that two engines (or two builds of one) give the same greedy answers, with each
+difference listed and both of its scores.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from .aggregate import Group, summarize
-from .results import ResultFile
+from .results import ItemResult, ResultFile
 
-__all__ = ["Comparison", "Row", "compare_results", "format_comparison"]
+__all__ = [
+    "AnswerCheck",
+    "AnswerDifference",
+    "Comparison",
+    "Row",
+    "compare_answers",
+    "compare_results",
+    "format_answer_check",
+    "format_comparison",
+]
 
 
 @dataclass(frozen=True)
@@ -79,3 +93,76 @@ def format_comparison(comparison: Comparison) -> str:
             f"| {row.parsability_delta:+.1f} |"
         )
     return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class AnswerDifference:
+    """One item whose two answers differ."""
+
+    a: ItemResult
+    """Run A's result for it."""
+    b: ItemResult
+    """Run B's result for it."""
+
+    @property
+    def score_delta(self) -> float:
+        """B's score minus A's."""
+        return self.b.score - self.a.score
+
+
+@dataclass(frozen=True)
+class AnswerCheck:
+    """Run A's answers against run B's, item by item."""
+
+    a_label: str
+    """A's name."""
+    b_label: str
+    """B's name."""
+    common: int
+    """Items with a result in both."""
+    differences: list[AnswerDifference]
+    """The items whose answers are not the same text, in A's order."""
+
+    @property
+    def identical(self) -> int:
+        """Items with the same answer, character for character."""
+        return self.common - len(self.differences)
+
+
+def compare_answers(a: ResultFile, b: ResultFile) -> AnswerCheck:
+    """The items both runs answered whose answers differ (verbatim: greedy answers must be equal)."""
+    by_id = {result.id: result for result in b.results}
+    common = [result for result in a.results if result.id in by_id]
+    differences = [
+        AnswerDifference(result, by_id[result.id]) for result in common if result.output != by_id[result.id].output
+    ]
+    return AnswerCheck(a.label, b.label, len(common), differences)
+
+
+def format_answer_check(check: AnswerCheck) -> str:
+    """The count of identical answers, then each difference with both answers and both scores."""
+    higher = sum(1 for d in check.differences if d.score_delta > 0)
+    lower = sum(1 for d in check.differences if d.score_delta < 0)
+    lines = [
+        f"identical answers: {check.identical} of {check.common}",
+        f"different: {len(check.differences)} (B scores higher on {higher}, lower on {lower}, "
+        f"the same on {len(check.differences) - higher - lower})",
+    ]
+    if not check.differences:
+        return "\n".join(lines)
+    lines += [
+        "",
+        "| item | category | score A | score B | answer A | answer B |",
+        "|---|---|---:|---:|---|---|",
+    ]  # fmt: skip
+    for d in check.differences:
+        lines.append(
+            f"| {d.a.id} | {d.a.category} | {d.a.score:.3f} | {d.b.score:.3f} "
+            f"| {_cell(d.a.output)} | {_cell(d.b.output)} |"
+        )
+    return "\n".join(lines)
+
+
+def _cell(text: str) -> str:
+    """``text`` as one markdown table cell: code, its pipes and line breaks escaped."""
+    return "`" + text.replace("|", "\\|").replace("\n", " ") + "`" if text else "(empty)"
