@@ -42,7 +42,7 @@ def add_eval_command(commands: argparse._SubParsersAction) -> None:
     compare.add_argument("a", help="result file A (the before)")
     compare.add_argument("b", help="result file B (the after)")
     compare.add_argument(
-        "--answers", action="store_true", help="also list, item by item, the answers that differ and both scores"
+        "--answers", action="store_true", help="also list the answers that differ, item by item"
     )
     _add_fewshot(actions)
     _add_temperature(actions)
@@ -328,8 +328,13 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from txrobot.llm.runner import compare_answers, compare_results, format_answer_check, format_comparison
-    from txrobot.llm.runner import load_results
+    from txrobot.llm.runner import (
+        compare_answers,
+        compare_results,
+        format_answer_check,
+        format_comparison,
+        load_results,
+    )
 
     a, b = load_results(args.a), load_results(args.b)
     print(format_comparison(compare_results(a, b)))

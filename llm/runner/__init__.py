@@ -4,7 +4,8 @@
 :func:`summarize` aggregates parsability and mean score per category and
 subcategory; :func:`write_report` renders markdown or HTML with bar charts
 like the thesis' figures 5.3-5.6; :func:`compare_results` shows the
-difference per category between two runs and :func:`compare_answers` item by item. How to use it: docs/evaluation-runner.md.
+difference per category between two runs and :func:`compare_answers` item by
+item. How to use it: docs/evaluation-runner.md.
 """
 
 from .aggregate import Group, Summary, summarize

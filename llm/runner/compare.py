@@ -133,9 +133,7 @@ def compare_answers(a: ResultFile, b: ResultFile) -> AnswerCheck:
     """The items both runs answered whose answers differ (verbatim: greedy answers must be equal)."""
     by_id = {result.id: result for result in b.results}
     common = [result for result in a.results if result.id in by_id]
-    differences = [
-        AnswerDifference(result, by_id[result.id]) for result in common if result.output != by_id[result.id].output
-    ]
+    differences = [AnswerDifference(r, by_id[r.id]) for r in common if r.output != by_id[r.id].output]
     return AnswerCheck(a.label, b.label, len(common), differences)
 
 
