@@ -35,7 +35,8 @@ whitespace, prefix reuse) run with ``--guides``.
   (computed) and warm (reused).
 
 The model is the embedded one with the committed adapter under the prompt that adapter was trained
-with (``--adapter DIR``, ``--prompt NAME`` choose others). ``--versus ADAPTER=PROMPT`` adds a second
+with (``--adapter DIR``, ``--prompt NAME`` choose others; ``--fewshot SPEC`` appends few-shot examples,
+e.g. ``smollm2-compact`` with the compact adapter). ``--versus ADAPTER=PROMPT`` adds a second
 setup (e.g. the previous adapter under the thesis' long prompt) beside it in ``--choices-only``
 (through the service, interleaved per request) and ``--eval`` (the 133 items, one after the other).
 
@@ -89,10 +90,17 @@ STORY = "Tell me a long story about a small robot that lives in an apartment."
 
 #: The system prompt of every request (``--prompt``; main sets it).
 PROMPT = "default"
+#: Few-shot candidate ids of the main setup (``--fewshot``; main sets them) and their examples.
+FEWSHOT: tuple[str, ...] = ()
+EXAMPLES: tuple = ()
 
 
 def _ask(text: str, temperature: float = 0.0, prompt: str | None = None) -> GenerationRequest:
-    system = Message("system", system_prompt(prompt or PROMPT, locations=sorted(DEFAULT_LOCATIONS)))
+    """``text`` under the main setup's prompt and examples, or under ``prompt`` with none."""
+    examples = EXAMPLES if prompt is None else ()
+    system = Message(
+        "system", system_prompt(prompt or PROMPT, locations=sorted(DEFAULT_LOCATIONS), examples=examples)
+    )
     return GenerationRequest((system, Message("user", text)), temperature)
 
 
@@ -333,8 +341,8 @@ def _service_times(backend, reps: int) -> list[list]:
     from txrobot.llm.choices import ChoiceSettings
 
     orders = {
-        "greedy first": (backend, ChoiceSettings(greedy_first=True, prompt=PROMPT)),
-        "one call (before)": (backend, ChoiceSettings(greedy_first=False, prompt=PROMPT)),
+        "greedy first": (backend, ChoiceSettings(greedy_first=True, prompt=PROMPT, examples=EXAMPLES)),
+        "one call (before)": (backend, ChoiceSettings(greedy_first=False, prompt=PROMPT, examples=EXAMPLES)),
     }
     return _through_service(orders, reps)
 
@@ -398,7 +406,7 @@ def _evaluation(
     with tempfile.TemporaryDirectory() as folder:
         config = RunConfig(
             output=Path(folder) / "r.json", engine=engine, adapter=str(adapter or _adapter()),
-            prompt=prompt or PROMPT,
+            prompt=prompt or PROMPT, fewshot=FEWSHOT if prompt is None else (),
         )  # fmt: skip
         backend = make_backend(config)
         if threads is not None:
@@ -408,7 +416,8 @@ def _evaluation(
         seconds = time.perf_counter() - started
     overall = summarize(result.results).overall
     return [
-        f"{engine}, {Path(config.adapter or '-').name}, {config.prompt} prompt",
+        f"{engine}, {Path(config.adapter or '-').name}, {config.prompt} prompt"
+        + (f" +{len(config.fewshot)}-shot" if config.fewshot else ""),
         overall.count,
         seconds,
         result.generation_seconds,
@@ -616,13 +625,21 @@ def main() -> None:
         "--prompt", default="auto", help="system prompt (auto: the one the adapter was trained with)"
     )
     parser.add_argument(
+        "--fewshot", default="", help="few-shot examples of the main setup: a named set or pool ids"
+    )
+    parser.add_argument(
         "--versus", help="ADAPTER=PROMPT: a second setup beside it in --choices-only and --eval"
     )
     args = parser.parse_args()
     _setup(args)
     print(machine_line())
     print(load_line("start"))
-    print(f"adapter {_adapter()}, prompt {PROMPT}" + (f"; versus {args.versus}" if args.versus else ""))
+    versus = f"; versus {args.versus}" if args.versus else ""
+    print(
+        f"adapter {_adapter()}, prompt {PROMPT}{_shots()}"
+        + (f" ({', '.join(FEWSHOT)})" if FEWSHOT else "")
+        + versus
+    )
     if args.builds is not None:
         _builds(args)
         return
@@ -750,12 +767,21 @@ def _builds(args) -> None:
 
 
 def _setup(args) -> None:
-    """``--adapter`` and ``--prompt`` (auto: the adapter's own) into :data:`ADAPTER` and :data:`PROMPT`."""
+    """``--adapter``, ``--prompt`` (auto: the adapter's own) and ``--fewshot`` into :data:`ADAPTER`,
+    :data:`PROMPT`, :data:`FEWSHOT` and :data:`EXAMPLES`."""
     from txrobot.llm.backends import adapter_prompt
+    from txrobot.llm.fewshot import examples_for, resolve_fewshot
 
-    global ADAPTER, PROMPT
+    global ADAPTER, PROMPT, FEWSHOT, EXAMPLES
     ADAPTER = Path(args.adapter) if args.adapter else None
     PROMPT = adapter_prompt(_adapter()) if args.prompt == "auto" else args.prompt
+    FEWSHOT = resolve_fewshot(args.fewshot)
+    EXAMPLES = examples_for(FEWSHOT)
+
+
+def _shots() -> str:
+    """`` +N-shot`` when the main setup has few-shot examples."""
+    return f" +{len(FEWSHOT)}-shot" if FEWSHOT else ""
 
 
 def _versus(args) -> tuple[Path, str]:
@@ -775,7 +801,10 @@ def _choices_only(args, llama: LlamaCppBackend, schema) -> None:
         other = LlamaCppBackend(LocalModelConfig(threads=args.threads, adapter=adapter))
         other.prepare(list(_ask("hello", prompt=prompt).messages), schema)
         variants = {
-            f"{_adapter().name}, {PROMPT}": (llama, ChoiceSettings(prompt=PROMPT)),
+            f"{_adapter().name}, {PROMPT}{_shots()}": (
+                llama,
+                ChoiceSettings(prompt=PROMPT, examples=EXAMPLES),
+            ),
             f"{adapter.name}, {prompt}": (other, ChoiceSettings(prompt=prompt)),
         }
         print_table(

@@ -173,6 +173,16 @@ def test_the_packaged_set_of_the_embedded_integration_resolves_by_name():
     assert len(examples_for(resolve_fewshot("smollm2-untuned"))) == 4
 
 
+def test_the_compact_adapter_has_its_set_by_name():
+    """``smollm2-compact``: the three examples the compact-prompt adapter is measured with (a drive
+    then a speech, an ordering word, a count; chosen before measuring, not searched on a set)."""
+    from txrobot.llm.fewshot import examples_for, named_sets, resolve_fewshot
+
+    assert named_sets()["smollm2-compact"] == ("ipr-0", "tsl-0", "tbp-1")
+    requests = [example.request for example in examples_for(resolve_fewshot("smollm2-compact"))]
+    assert requests[0].startswith("Drive to the bedroom and say")
+
+
 @pytest.mark.parametrize(
     "command", [pytest.param("txrobot up", id="up"), pytest.param("txrobot serve", id="serve")]
 )

@@ -87,8 +87,11 @@ HELD_OUT_FILE = files("txrobot.llm.evalset") / "heldout_basic.jsonl"
         pytest.param(
             2029, 2, "aed2cdb27ea0c47e0261e4f5bee9e3fcb2187f9b63d6563e6820b65596264fce", id="epoch-5"
         ),
-        pytest.param(  # the compact-prompt adapter's epoch (llm/training/adapters/smollm2-135m-r8-compact)
+        pytest.param(  # the compact-prompt adapter's epochs (llm/training/adapters/smollm2-135m-r8-compact)
             2031, 2, "08ec1bc537211b1f8c8699c62d7d9f0c1466ce2b5ecd1713ca87aca43640fa16", id="compact-epoch"
+        ),
+        pytest.param(
+            2033, 2, "b3f12d2e1d70f21e1eda6f0926bc2d7a2dee8dc3cf9ef024dffc32f7ff8f613f", id="compact-epoch-2"
         ),
         pytest.param(  # the data edition 3 was handed over with (issue 19)
             3001,
