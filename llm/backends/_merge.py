@@ -7,9 +7,11 @@ tensor is de-quantised, gets ``B @ A * alpha / r`` added and is written again
 tokenizer, the chat template) are copied unchanged, except that F32 also
 de-quantises the other tensors (the embeddings, which are the output head).
 
-llama.cpp's converter permutes the rows of the q and k projections (its RoPE
-works on interleaved pairs where Hugging Face rotates halves), so a delta
-computed in Hugging Face layout is permuted the same way before it is added.
+For the llama architecture (SmolLM2) llama.cpp's converter permutes the rows
+of the q and k projections (its RoPE works on interleaved pairs where Hugging
+Face rotates halves), so a delta computed in Hugging Face layout is permuted
+the same way before it is added. Gemma's converter does not (its RoPE rotates
+halves, as Hugging Face does), so a Gemma delta is added as it is.
 The merged file is cached under a name keyed by the base file, the adapter's
 files and the output type, so it is made once.
 """
@@ -39,6 +41,8 @@ _TARGETS = {
     "mlp.up_proj": "ffn_up",
     "mlp.down_proj": "ffn_down",
 }
+#: Architectures whose GGUF q/k rows convert_hf_to_gguf permuted (llama.cpp's "norm" RoPE).
+_PERMUTED_ARCHS = frozenset({"llama"})
 _KEY = re.compile(r"(?:base_model\.model\.)?model\.layers\.(\d+)\.(.+)\.lora_([AB])\.weight$")
 
 
@@ -111,9 +115,9 @@ def merge_lora(base: Path, adapter: Path, target: Path, out_type: str = "F16") -
             tensors.append((tensor.name, tensor.data, tensor.tensor_type))
             continue
         weights = gguf.quants.dequantize(tensor.data, tensor.tensor_type).astype(np.float32)
-        if tensor.name.endswith("attn_q.weight"):
+        if arch in _PERMUTED_ARCHS and tensor.name.endswith("attn_q.weight"):
             delta = _permute(delta, heads)
-        elif tensor.name.endswith("attn_k.weight"):
+        elif arch in _PERMUTED_ARCHS and tensor.name.endswith("attn_k.weight"):
             delta = _permute(delta, kv_heads)
         if delta.shape != weights.shape:
             raise ValueError(f"adapter tensor for {tensor.name} has shape {delta.shape}, not {weights.shape}")
