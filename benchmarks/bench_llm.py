@@ -416,8 +416,7 @@ def _evaluation(
         seconds = time.perf_counter() - started
     overall = summarize(result.results).overall
     return [
-        f"{engine}, {Path(config.adapter or '-').name}, {config.prompt} prompt"
-        + (f" +{len(config.fewshot)}-shot" if config.fewshot else ""),
+        f"{engine}, {Path(config.adapter or '-').name}, {config.prompt} prompt{_shots(config.fewshot)}",
         overall.count,
         seconds,
         result.generation_seconds,
@@ -779,9 +778,10 @@ def _setup(args) -> None:
     EXAMPLES = examples_for(FEWSHOT)
 
 
-def _shots() -> str:
-    """`` +N-shot`` when the main setup has few-shot examples."""
-    return f" +{len(FEWSHOT)}-shot" if FEWSHOT else ""
+def _shots(ids: tuple[str, ...] | None = None) -> str:
+    """`` +N-shot`` when ``ids`` (default: the main setup's) name few-shot examples."""
+    ids = FEWSHOT if ids is None else ids
+    return f" +{len(ids)}-shot" if ids else ""
 
 
 def _versus(args) -> tuple[Path, str]:

@@ -101,6 +101,7 @@ def merge_lora(base: Path, adapter: Path, target: Path, out_type: str = "F16") -
     arch = reader.fields["general.architecture"].contents()
     heads = int(reader.fields[f"{arch}.attention.head_count"].contents())
     kv_heads = int(reader.fields[f"{arch}.attention.head_count_kv"].contents())
+    permuted = arch in _PERMUTED_ARCHS
     qtype = gguf.GGMLQuantizationType[out_type]
     tensors: list[tuple[str, Any, Any]] = []
     quantized = tensor_types_quantized()
@@ -115,9 +116,9 @@ def merge_lora(base: Path, adapter: Path, target: Path, out_type: str = "F16") -
             tensors.append((tensor.name, tensor.data, tensor.tensor_type))
             continue
         weights = gguf.quants.dequantize(tensor.data, tensor.tensor_type).astype(np.float32)
-        if arch in _PERMUTED_ARCHS and tensor.name.endswith("attn_q.weight"):
+        if permuted and tensor.name.endswith("attn_q.weight"):
             delta = _permute(delta, heads)
-        elif arch in _PERMUTED_ARCHS and tensor.name.endswith("attn_k.weight"):
+        elif permuted and tensor.name.endswith("attn_k.weight"):
             delta = _permute(delta, kv_heads)
         if delta.shape != weights.shape:
             raise ValueError(f"adapter tensor for {tensor.name} has shape {delta.shape}, not {weights.shape}")
