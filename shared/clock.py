@@ -80,6 +80,14 @@ class ManualClock(Clock):
         self._now = target
         await _settle(settle)
 
+    async def stall(self, seconds: float, *, settle: int = 5) -> None:
+        """Move time forward by ``seconds`` as a stalled process sees it: the sleepers whose
+        deadlines passed meanwhile wake only afterwards, all at once and late."""
+        if seconds < 0:
+            raise ValueError(f"cannot move a clock backwards (seconds={seconds})")
+        self._now += seconds
+        await self.advance(0.0, settle=settle)
+
 
 async def _settle(rounds: int) -> None:
     for _ in range(rounds):

@@ -92,7 +92,8 @@ async def test_each_step_is_an_event_on_the_bus(plane, add_loomo):
     events = plane.bus.subscribe("llm.**")
     service = service_for(plane, ScriptedBackend([KITCHEN], cycle=True))
     record = await service.request("drive to the kitchen")
-    await service.choose(record.id, 0)
+    execution = await service.choose(record.id, 0)
+    assert execution.verdict is not None and execution.verdict.passed, execution.verdict
     topics = []
     while len(topics) < 6:
         topics.append((await asyncio.wait_for(events.get(), 2)).type)

@@ -157,6 +157,38 @@ async def test_checker_task_detects_within_timeout_plus_one_tick(bus, clock):
         await svc.stop()
 
 
+async def test_a_stall_of_this_process_is_not_held_against_the_robots(bus, clock):
+    """Regression: a stalled event loop woke the checker before the robots' queued heartbeats
+    were read, and took healthy robots offline (test_each_step_is_an_event_on_the_bus in CI)."""
+    svc = ResourceService(bus, clock=clock, config=ResourceConfig(heartbeat_timeout=1.0, check_interval=0.25))
+    await svc.register_robot("loomo-1", loomo("loomo-1"))
+    events = bus.subscribe("resource.offline")
+    await svc.start()
+    try:
+        await clock.advance(0.0)  # the checker is asleep
+        await clock.stall(1.5)  # the checker wakes late, before the beat below is read
+        await svc.heartbeat("loomo-1")
+        await clock.advance(0.25)
+        assert (await svc.get("loomo-1-base")).state is ResourceState.ONLINE
+        assert events.qsize() == 0
+    finally:
+        await svc.stop()
+
+
+async def test_a_robot_silent_through_a_stall_still_goes_offline(bus, clock):
+    svc = ResourceService(bus, clock=clock, config=ResourceConfig(heartbeat_timeout=1.0, check_interval=0.25))
+    await svc.register_robot("loomo-1", loomo("loomo-1"))
+    await svc.start()
+    try:
+        await clock.advance(0.0)  # the checker is asleep
+        await clock.stall(1.5)
+        assert (await svc.get("loomo-1-base")).state is ResourceState.ONLINE  # one interval's grace
+        await clock.advance(0.25)
+        assert (await svc.get("loomo-1-base")).state is ResourceState.OFFLINE
+    finally:
+        await svc.stop()
+
+
 async def test_heartbeat_timeout_follows_the_parameter_server(bus, clock):
     params = ParameterService(bus, default_parameters())
     svc = ResourceService(bus, clock=clock)

@@ -2,7 +2,9 @@
 
 Robot nodes register their resources grouped by robot and send heartbeats; a
 resource is ONLINE while they arrive and goes OFFLINE once ``heartbeat_timeout``
-has passed since the last one (checked every ``check_interval``). A robot
+has passed since the last one (checked every ``check_interval``; a check that
+wakes late because this process stalled waits one more interval, so the
+robots' unread heartbeats count). A robot
 marked unreachable (the robot port cannot call its node back) keeps its
 resources OFFLINE, heartbeats or not, until it is marked reachable again.
 
@@ -596,8 +598,18 @@ class ResourceService:
             )
 
     async def _check_loop(self) -> None:
+        last, skipped = self._clock.now(), False
         while True:
             await self._clock.sleep(self.config.check_interval)
+            now = self._clock.now()
+            late, last = now - last - self.config.check_interval, now
+            if late > self.config.check_interval and not skipped:
+                # This process itself stalled (a long collection, a blocking call, an overloaded
+                # machine): the heartbeats that came in meanwhile are still unread, so the robots get
+                # one more interval to be heard before the stall is held against them.
+                skipped = True
+                continue
+            skipped = False
             await self.check_heartbeats()
 
     async def _publish(self, topic: str, **payload: Any) -> None:
