@@ -1,8 +1,10 @@
 """The embedded models side by side on the llama.cpp engine (issue 19: a second candidate).
 
 For each named model (``llm/backends/_named_models.py``) in a fresh process, the same
-thread count and the same requests: SmolLM2-135M untuned, SmolLM2-135M with its committed
-adapter (merged on load), Gemma 3 270M (optional extra ``gemma``; skipped when missing):
+thread count and the same requests: SmolLM2-135M untuned, with its committed default adapter and
+with its compact-prompt adapter (merged on load), Gemma 3 270M untuned and with its committed adapter
+(optional extra ``gemma``; skipped when missing). An adapted model is asked under the prompt its
+adapter was trained with (``adapter_prompt``: default or compact), an untuned one under the default:
 
 * load and warm-up (the ~2,100-2,400-token system prompt's prefix computed, or restored
   from the prefix cache on disk);
@@ -23,14 +25,22 @@ import argparse
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from _stats import load_line, machine_line, median, print_table
+
+#: The compact-prompt adapter of SmolLM2 (a choice beside the default).
+_COMPACT = str(
+    Path(__file__).resolve().parents[1] / "llm" / "training" / "adapters" / "smollm2-135m-r8-compact"
+)
 
 #: (label, --model, adapter): adapter "default" is the committed one, None the untuned model.
 VARIANTS = (
     ("SmolLM2-135M untuned", "smollm2-135m", None),
     ("SmolLM2-135M + adapter r8-5ep", "smollm2-135m", "default"),
+    ("SmolLM2-135M + adapter r8-compact", "smollm2-135m", _COMPACT),
     ("Gemma 3 270M untuned", "gemma3-270m", None),
+    ("Gemma 3 270M + adapter r8-5ep", "gemma3-270m", "default"),
 )
 
 _PROBE = r"""
@@ -38,7 +48,7 @@ import json, sys, time
 model, adapter = sys.argv[1], sys.argv[2]
 threads, tokens, reps = (int(value) for value in sys.argv[3:6])
 from txrobot.llm import Environment
-from txrobot.llm.backends import GenerationRequest, make_backend
+from txrobot.llm.backends import DEFAULT_ADAPTER_CHOICE, GenerationRequest, adapter_prompt, make_backend
 from txrobot.llm.choices import ChoiceSettings, chat_for
 from txrobot.llm.vocabulary import response_schema
 from txrobot.shared.locations import DEFAULT_LOCATIONS
@@ -47,14 +57,15 @@ def status(key):
     return int(open("/proc/self/status").read().split(key + ":")[1].split()[0]) / 1024
 
 try:
-    backend = make_backend("local", model=model, adapter=None if adapter == "none" else adapter,
-                           engine="llamacpp", threads=threads)
+    chosen = {"none": None, "default": DEFAULT_ADAPTER_CHOICE}.get(adapter, adapter)
+    backend = make_backend("local", model=model, adapter=chosen, engine="llamacpp", threads=threads)
 except ValueError as exc:
     print(json.dumps({"skipped": str(exc)})); sys.exit(0)
 env = Environment.of(DEFAULT_LOCATIONS)
 schema = response_schema(bounded=True, locations=env.locations)
-typical = chat_for("Go to the kitchen and say hello there.", env, ChoiceSettings())
-story = chat_for("Tell me a long story about a small robot in an apartment.", env, ChoiceSettings())
+settings = ChoiceSettings(prompt=adapter_prompt(backend.config.adapter))
+typical = chat_for("Go to the kitchen and say hello there.", env, settings)
+story = chat_for("Tell me a long story about a small robot in an apartment.", env, settings)
 started = time.perf_counter()
 backend.prepare(typical, schema)
 warm = time.perf_counter() - started
@@ -77,7 +88,8 @@ for _ in range(reps):
 per_token.sort(); guided.sort()
 print(json.dumps({"warm": warm, "prefix_tokens": len(prefix), "tokens_s": 1 / per_token[len(per_token) // 2],
                   "guided_s": guided[len(guided) // 2], "guided_tokens": answer.tokens, "answer": answer.text,
-                  "peak_mb": status("VmHWM"), "rss_mb": status("VmRSS"), "file": str(backend.model_path)}))
+                  "peak_mb": status("VmHWM"), "rss_mb": status("VmRSS"), "file": str(backend.model_path),
+                  "prompt": settings.prompt}))
 """
 
 
@@ -118,14 +130,15 @@ def main() -> None:
         speed = median(d["tokens_s"] for d in data)
         base = base or speed
         rows.append([
-            label, data[0]["prefix_tokens"], median(d["warm"] for d in data), speed, speed / base,
+            label, data[0]["prompt"], data[0]["prefix_tokens"], median(d["warm"] for d in data), speed,
+            speed / base,
             median(d["guided_s"] for d in data), data[-1]["guided_tokens"],
             median(d["peak_mb"] for d in data), median(d["rss_mb"] for d in data),
         ])  # fmt: skip
     print_table(
-        ["model", "prefix tokens", "warm-up s", "tokens/s", "vs SmolLM2", "guided request s", "tokens",
-         "peak MB", "RSS MB"],
-        rows, formats=[None, None, ".1f", ".1f", ".2f", ".2f", None, ".0f", ".0f"],
+        ["model", "prompt", "prefix tokens", "warm-up s", "tokens/s", "vs SmolLM2", "guided request s",
+         "tokens", "peak MB", "RSS MB"],
+        rows, formats=[None, None, None, ".1f", ".1f", ".2f", ".2f", None, ".0f", ".0f"],
         title=f"llama.cpp engine, {args.threads} thread(s), median of {args.rounds} process(es) "
         f"x {args.reps}",
     )  # fmt: skip

@@ -110,6 +110,37 @@ def test_the_data_of_each_later_epoch_regenerates_from_its_seed_and_edition(
     assert hashlib.sha256(path.read_bytes()).hexdigest() == sha256
 
 
+@pytest.mark.parametrize(
+    "parts, sha256",
+    [
+        pytest.param(
+            ((525, 2035, 2, 525), (175, 3003, 3, 175)),
+            "770573ad8933356fb6775bc59366e92745e8c926c3d9f92b8ff321f889951d8c",
+            id="gemma-epoch-3",
+        ),
+        pytest.param(
+            ((350, 1041, 1, 350), (175, 2041, 2, 175), (175, 3041, 3, 175)),
+            "3e6b561dff048d26daf96d6413dfe233e537c73856fa93562d1888ad076f6c0d",
+            id="gemma-epoch-4",
+        ),
+        pytest.param(
+            ((350, 1051, 1, 350), (350, 2051, 2, 175), (350, 3051, 3, 175)),
+            "1c3a5dbdfd07b6869d0488719986d0ec38ad140d2ceaaac98b5a4a5d52226f1a",
+            id="gemma-epoch-5",
+        ),
+    ],
+)
+def test_the_mixed_data_of_the_gemma_adapter_regenerates(tmp_path: Path, parts, sha256: str):
+    # llm/training/adapters/gemma3-270m-r8-5ep/README.md: each part drawn with `txrobot train data`,
+    # the first `kept` lines of each joined with cat/head in that order (the trainer shuffles)
+    joined = b""
+    for count, seed, edition, kept in parts:
+        path = tmp_path / f"{seed}.jsonl"
+        write_dataset(generate_dataset(count, seed, edition=edition), path, {"seed": seed})
+        joined += b"".join(path.read_bytes().splitlines(keepends=True)[:kept])
+    assert hashlib.sha256(joined).hexdigest() == sha256
+
+
 def test_committed_data_has_700_distinct_prompts_whose_human_text_matches_the_label():
     samples = read_dataset()
     assert len(samples) == 700

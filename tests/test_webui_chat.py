@@ -206,3 +206,33 @@ async def test_the_greedy_choice_shows_first_and_the_sampled_one_joins_it(tmp_pa
         await expect(page.locator("li.choices .text").last).not_to_contain_text("More are on the way")
         await choices.nth(1).click()
         await expect(page.locator("li.verdict").last).to_contain_text("choice 2")
+
+
+class GemmaKeywordBackend(KeywordBackend):
+    """A scripted backend that says it runs Gemma's file, as the llama.cpp backend's config does."""
+
+    def __init__(self) -> None:
+        from types import SimpleNamespace
+
+        from txrobot.llm.backends import NAMED_MODELS
+
+        super().__init__(BACKEND, default=KITCHEN)
+        self.config = SimpleNamespace(gguf_file=NAMED_MODELS["gemma3-270m"].gguf_file)
+
+
+async def test_a_model_with_terms_shows_them_under_the_chat_and_one_without_does_not(
+    tmp_path, stack, chromium
+):
+    # the Gemma Terms of Use §3.1: the users served are told that Gemma is subject to them
+    page = await open_chat(await chromium.new_context(), stack)
+    await expect(page.locator("#chat")).to_have_attribute("data-state", "start")
+    await expect(page.locator("#model-terms")).to_be_hidden()
+    (tmp_path / "gemma").mkdir()
+    async with running_stack(GemmaKeywordBackend(), tmp_path / "gemma") as gemma:
+        page = await open_chat(await chromium.new_context(), gemma)
+        terms = page.locator("#model-terms")
+        await expect(terms).to_be_visible()
+        await expect(terms).to_contain_text("Gemma is provided under and subject to the Gemma Terms of Use")
+        await expect(terms).to_contain_text("ai.google.dev/gemma/prohibited_use_policy")
+        await say(page, "drive to the kitchen")
+        await expect(page.locator("button.choice:enabled").first).to_contain_text("Loomo reaches the kitchen")

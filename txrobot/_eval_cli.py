@@ -286,27 +286,25 @@ def _prompt(name: str, adapter: str | None) -> str:
 
 
 def _adapter(args: argparse.Namespace) -> str | None:
-    """``--adapter DIR``; ``none``: the untuned model; unset: the embedded default (embedded model only)."""
-    from txrobot.llm.backends import default_adapter
+    """``--adapter DIR``; ``none``: the untuned model; unset: the committed adapter of the model
+    (the embedded one's, or a named model's own; a model by path or another backend: none)."""
+    from txrobot.llm.backends import NAMED_MODELS, committed_adapter, default_adapter
 
     if args.adapter is not None:
         return None if args.adapter.strip().lower() in ("", "none") else args.adapter
-    if args.backend != "local" or (args.model and not _names_the_embedded_model(args.model)):
+    if args.backend != "local":
         return None
-    chosen = default_adapter()
+    if args.model:  # by name, as txrobot up gives it; a path: the model of an experiment, untuned
+        named = NAMED_MODELS.get(args.model.strip())
+        chosen = committed_adapter(named.gguf_file) if named is not None else None
+    else:
+        chosen = default_adapter()
     if chosen is None:
         return None
     # Relative to the working directory where possible, so result files resume on other checkouts.
     with contextlib.suppress(ValueError):
         return str(chosen.resolve().relative_to(Path.cwd().resolve()))
     return str(chosen)
-
-
-def _names_the_embedded_model(model: str) -> bool:
-    # --model smollm2-135m is the embedded model by name: it gets its adapter, as txrobot up gives it
-    from txrobot.llm.backends import DEFAULT_MODEL_NAME
-
-    return model.strip().lower() == DEFAULT_MODEL_NAME
 
 
 async def _run_and_close(config, backend, progress: bool):

@@ -65,13 +65,23 @@ async function applyRole() {
 
 const WARMING = "The language model is warming up; the chat answers once it is ready.";
 
+// What the model's licence asks its users be told (GET /llm "terms": Gemma's Notice and use
+// restrictions), under the chat.
+function showTerms(status) {
+  $("model-terms").textContent = status.terms || "";
+  $("model-terms").hidden = !status.terms;
+}
+
 // After a start the model warms for a few seconds (GET /llm says "warming"); a message sent meanwhile
 // waits for it, so say why.
 async function watchWarmUp() {
   try {
-    while ((await api("GET", "/llm")).state === "warming") {
+    let status = await api("GET", "/llm");
+    showTerms(status);
+    while (status.state === "warming") {
       notify(WARMING);
       await new Promise((resolve) => setTimeout(resolve, 1000));
+      status = await api("GET", "/llm");
     }
   } catch { /* no language model: the chat says so when used */ }
   if ($("notice").textContent === WARMING) notify("");

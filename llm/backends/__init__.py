@@ -12,7 +12,7 @@ from txrobot.shared._lazy import lazy_exports
 if TYPE_CHECKING:
     from ._default_adapter import DEFAULT_ADAPTER, adapter_prompt, default_adapter
     from ._guides import GUIDES
-    from ._named_models import DEFAULT_MODEL_NAME
+    from ._named_models import DEFAULT_MODEL_NAME, NAMED_MODELS, committed_adapter, model_terms
     from ._readiness import Readiness, WarmUp, readiness_of, warm_backend
     from ._results import Generation, RunStats
     from .base import Backend, GenerationRequest, Message
@@ -38,16 +38,19 @@ __all__ = [
     "LocalBackend",
     "LocalModelConfig",
     "Message",
+    "NAMED_MODELS",
     "OpenAICompatibleBackend",
     "Readiness",
     "RunStats",
     "WarmUp",
     "adapter_prompt",
+    "committed_adapter",
     "default_adapter",
     "default_engine",
     "local_config",
     "make_backend",
     "model_location",
+    "model_terms",
     "readiness_of",
     "warm_backend",
 ]
@@ -57,7 +60,7 @@ lazy_exports(
     {
         "._default_adapter": ("DEFAULT_ADAPTER", "adapter_prompt", "default_adapter"),
         "._guides": ("GUIDES",),
-        "._named_models": ("DEFAULT_MODEL_NAME",),
+        "._named_models": ("DEFAULT_MODEL_NAME", "NAMED_MODELS", "committed_adapter", "model_terms"),
         "._readiness": ("Readiness", "WarmUp", "readiness_of", "warm_backend"),
         ".base": ("Backend", "GenerationRequest", "Message"),
         "._results": ("Generation", "RunStats"),

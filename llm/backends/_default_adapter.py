@@ -2,7 +2,8 @@
 and the system prompt an adapter was trained with.
 
 ``TXROBOT_ADAPTER`` overrides it: a folder path, or ``none`` for the base model.
-The adapter only fits the embedded SmolLM2-135M; other models get none.
+The adapter only fits the embedded SmolLM2-135M; another named model gets its own
+(``_named_models.committed_adapter``), a model from elsewhere none.
 An adapter answers best under the prompt it was trained with (``prompt`` of its
 ``training_log.json``, written by ``txrobot train run``): :func:`adapter_prompt`
 is what the ``auto`` prompt of ``txrobot up`` and ``txrobot eval run`` resolves to.

@@ -6,7 +6,6 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ._default_adapter import default_adapter
 from ._guides import GUIDES
 
 __all__ = ["ENGINES", "EMBEDDED_GGUF", "EMBEDDED_MODEL_DIR", "LocalModelConfig", "model_location"]
@@ -34,7 +33,8 @@ class LocalModelConfig:
     """The GGUF file inside ``model_dir``; None loads ``model_dir`` as a Hugging Face folder."""
     adapter: Path | None = field(default_factory=lambda: _EMBEDDED_DEFAULT)
     """A LoRA adapter folder (peft format) applied on top of the model; None for none. Unset: the
-    committed fine-tuned adapter of the embedded model when present (``TXROBOT_ADAPTER`` overrides)."""
+    model's committed fine-tuned adapter when present (the embedded model's: ``TXROBOT_ADAPTER``
+    overrides; a named model's: its own, ``_named_models.committed_adapter``)."""
     guide: str | None = "xgrammar"
     """Guided generation library when a schema is given: xgrammar, llguidance, outlines_core; None = off."""
     whitespace: str = "compact"
@@ -66,8 +66,9 @@ class LocalModelConfig:
 
     def __post_init__(self) -> None:
         if self.adapter is _EMBEDDED_DEFAULT:
-            embedded = self.gguf_file == EMBEDDED_GGUF
-            object.__setattr__(self, "adapter", default_adapter() if embedded else None)
+            from ._named_models import committed_adapter  # it imports this module
+
+            object.__setattr__(self, "adapter", committed_adapter(self.gguf_file))
         if self.guide is not None and self.guide not in GUIDES:
             raise ValueError(f"unknown guide {self.guide!r}; choose one of {', '.join(GUIDES)} or None")
         if self.whitespace not in ("compact", "free"):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field
 
-from txrobot.llm.backends import Backend, Readiness, readiness_of
+from txrobot.llm.backends import Backend, Readiness, model_terms, readiness_of
 
 __all__ = ["BackendStatus", "LLMStatus", "backend_status"]
 
@@ -35,6 +35,11 @@ class BackendStatus(BaseModel):
     )
     warm_seconds: float | None = Field(None, description="How long the warm-up took (or has taken so far).")
     warm_error: str | None = Field(None, description="Why the warm-up failed.")
+    terms: str | None = Field(
+        None,
+        description="What the users served must be told of the model's licence (Gemma: its Notice and "
+        "use restrictions; the chat page shows it); None: nothing beyond the project's own.",
+    )
 
 
 class LLMStatus(BackendStatus):
@@ -57,4 +62,5 @@ def backend_status(backend: Backend) -> BackendStatus:
         state=warm.state,
         warm_seconds=None if warm.seconds is None else round(warm.seconds, 3),
         warm_error=warm.error,
+        terms=model_terms(getattr(getattr(backend, "config", None), "gguf_file", None)),
     )
