@@ -288,17 +288,15 @@ def _prompt(name: str, adapter: str | None) -> str:
 def _adapter(args: argparse.Namespace) -> str | None:
     """``--adapter DIR``; ``none``: the untuned model; unset: the committed adapter of the model
     (the embedded one's, or a named model's own; a model by path or another backend: none)."""
-    from txrobot.llm.backends import NAMED_MODELS, committed_adapter, default_adapter
+    from txrobot.llm.backends import DEFAULT_MODEL_NAME, NAMED_MODELS, committed_adapter
 
     if args.adapter is not None:
         return None if args.adapter.strip().lower() in ("", "none") else args.adapter
     if args.backend != "local":
         return None
-    if args.model:  # by name, as txrobot up gives it; a path: the model of an experiment, untuned
-        named = NAMED_MODELS.get(args.model.strip())
-        chosen = committed_adapter(named.gguf_file) if named is not None else None
-    else:
-        chosen = default_adapter()
+    # by name, as txrobot up gives it; a path: the model of an experiment, untuned
+    named = NAMED_MODELS.get(args.model.strip() if args.model else DEFAULT_MODEL_NAME)
+    chosen = committed_adapter(named.gguf_file) if named is not None else None
     if chosen is None:
         return None
     # Relative to the working directory where possible, so result files resume on other checkouts.
